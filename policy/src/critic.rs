@@ -1,0 +1,75 @@
+//! The critic Q_phi(z^, a): [z^; a] -> hidden -> hidden -> 1.
+
+use crate::nn::{Act, Init, Mlp, Param, Params};
+use crate::real::Real;
+use nalgebra::DMatrix;
+use rand::Rng;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Critic<T: Real> {
+    pub body: Mlp<T>,
+    pub latent: usize,
+    pub adim: usize,
+}
+
+impl<T: Real> Critic<T> {
+    pub fn new<R: Rng + ?Sized>(latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
+        let body = Mlp::new("critic", &[latent + adim, hidden, hidden, 1], Act::Identity, Init::FanIn, Init::Uniform(3e-3), rng);
+        Critic { body, latent, adim }
+    }
+
+    /// Q for each column of (z, a).
+    pub fn forward(&mut self, z: &DMatrix<T>, a: &DMatrix<T>) -> &DMatrix<T> {
+        let b = z.ncols();
+        let inp = self.body.input_mut(b);
+        inp.view_mut((0, 0), (self.latent, b)).copy_from(z);
+        inp.view_mut((self.latent, 0), (self.adim, b)).copy_from(a);
+        self.body.forward_cached()
+    }
+
+    /// dL/d[z; a] from dL/dQ; weight gradients only when asked (the actor's step
+    /// differentiates through the critic without training it).
+    pub fn backward(&mut self, dq: &DMatrix<T>, weight_grads: bool) -> &DMatrix<T> {
+        self.body.backward(dq, weight_grads)
+    }
+}
+
+impl<T: Real> Params<T> for Critic<T> {
+    fn params(&self) -> Vec<&Param<T>> {
+        self.body.params()
+    }
+    fn params_mut(&mut self) -> Vec<&mut Param<T>> {
+        self.body.params_mut()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gradcheck::{check_params, max_rel_err, numeric};
+    use rand::{RngExt, SeedableRng};
+
+    #[test]
+    fn critic_parameter_and_input_gradients() {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(9);
+        let mut c = Critic::<f64>::new(3, 2, 7, &mut rng);
+        for v in c.body.layers[2].w.value.iter_mut() {
+            *v *= 100.0;
+        }
+        let z = DMatrix::from_fn(3, 5, |_, _| rng.random_range(-1.0..1.0));
+        let a = DMatrix::from_fn(2, 5, |_, _| rng.random_range(-1.0..1.0));
+        let w = DMatrix::from_fn(1, 5, |_, _| rng.random_range(-1.0..1.0));
+        let (err, at) = check_params(&c, 1e-6, |m| m.forward(&z, &a).component_mul(&w).sum(), |m| {
+            m.forward(&z, &a);
+            m.backward(&w, true);
+        });
+        assert!(err < 1e-5, "{err} at {at}");
+        c.forward(&z, &a);
+        let dx = c.backward(&w, false).clone();
+        let mut cc = c.clone();
+        let num_a = numeric(&a, 1e-6, |aa| cc.forward(&z, aa).component_mul(&w).sum());
+        assert!(max_rel_err(&dx.rows(3, 2).into_owned(), &num_a) < 1e-5);
+        let num_z = numeric(&z, 1e-6, |zz| cc.forward(zz, &a).component_mul(&w).sum());
+        assert!(max_rel_err(&dx.rows(0, 3).into_owned(), &num_z) < 1e-5);
+    }
+}

@@ -1,0 +1,30 @@
+//! DDPG hyper-parameters; defaults from Table 4 where the paper gives them.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DdpgConfig {
+    /// Table 4: 0.0001.
+    pub actor_lr: f64,
+    /// Table 4: 0.001 (the encoder trains with the critic and uses this rate too).
+    pub critic_lr: f64,
+    /// Table 4: 0.99.
+    pub gamma: f64,
+    /// Table 4: 0.005.
+    pub tau: f64,
+    /// Table 4: 256.
+    pub batch: usize,
+    /// lambda1 of eq. 13: L1 sparsity of z^.
+    pub lambda1: f64,
+    /// lambda2 of eq. 13: squared change between consecutive actions.
+    pub lambda2: f64,
+    /// Global gradient-norm clip per optimiser (none when absent).
+    pub grad_clip: Option<f64>,
+}
+
+impl Default for DdpgConfig {
+    fn default() -> Self {
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0) }
+    }
+}

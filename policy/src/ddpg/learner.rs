@@ -1,0 +1,463 @@
+//! One DDPG update, top to bottom.
+//!
+//! Which losses train the encoder: the critic's TD loss (eq. 7) plus the L1 sparsity
+//! term of eq. 13. The actor's part of eq. 13 (-Q + lambda2 smoothness) trains the
+//! actor only, on a detached z^. Letting the actor's gradient into the encoder lets
+//! it move the representation to inflate Q instead of improving the policy; the
+//! critic's regression target is the stable signal for a representation (the same
+//! choice as SAC-AE and DrQ). `tests::actor_step_leaves_the_encoder_alone` holds it.
+
+use super::config::DdpgConfig;
+use crate::actor::Actor;
+use crate::arch::{Arch, Design};
+use crate::batch::Batch;
+use crate::critic::Critic;
+use crate::encoder::Encoder;
+use crate::linalg::ensure;
+use crate::nn::{Param, Params};
+use crate::obs::Normalizer;
+use crate::optim::Adam;
+use crate::real::Real;
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+
+/// What one update measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub q_mean: f32,
+    pub target_mean: f32,
+    /// Mean |z^| per latent unit (the sparsity term before lambda1).
+    pub z_l1: f32,
+    /// Mean ||a - a_{t-1}||^2 (the smoothness term before lambda2).
+    pub smooth: f32,
+    pub critic_grad_norm: f32,
+    pub actor_grad_norm: f32,
+}
+
+#[derive(Clone, Debug)]
+pub struct Ddpg<T: Real> {
+    pub arch: Arch,
+    pub design: Design,
+    pub cfg: DdpgConfig,
+    pub encoder: Option<Encoder<T>>,
+    pub encoder_t: Option<Encoder<T>>,
+    pub actor: Actor<T>,
+    pub actor_t: Actor<T>,
+    pub critic: Critic<T>,
+    pub critic_t: Critic<T>,
+    pub opt_critic: Adam<T>,
+    pub opt_actor: Adam<T>,
+    pub normalizer: Normalizer,
+    /// Whether `update` folds each batch's states into the normaliser.
+    pub learn_normalizer: bool,
+    pub updates: u64,
+    // Batch buffers, reused across updates.
+    e: DMatrix<T>,
+    e2: DMatrix<T>,
+    aprev: DMatrix<T>,
+    act: DMatrix<T>,
+    reward: Vec<T>,
+    notdone: Vec<T>,
+    z: DMatrix<T>,
+    y: DMatrix<T>,
+    dq: DMatrix<T>,
+    dz: DMatrix<T>,
+    da: DMatrix<T>,
+    scratch: Vec<f32>,
+}
+
+impl<T: Real> Ddpg<T> {
+    pub fn new(arch: Arch, cfg: DdpgConfig, seed: u64) -> Self {
+        let design = Design::of(&arch);
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        let f = design.feature_dim(&arch);
+        let encoder = design.encoder.then(|| Encoder::new(arch.zdim(), arch.adim, arch.latent, design.gated, arch.alpha, &mut rng));
+        let actor = Actor::new(f, arch.hidden, arch.adim, design.beta, &mut rng);
+        let critic = Critic::new(f, arch.adim, arch.hidden, &mut rng);
+        let e = || DMatrix::zeros(0, 0);
+        Ddpg {
+            encoder_t: encoder.clone(),
+            actor_t: actor.clone(),
+            critic_t: critic.clone(),
+            encoder,
+            actor,
+            critic,
+            opt_critic: Adam::new(cfg.critic_lr, cfg.grad_clip),
+            opt_actor: Adam::new(cfg.actor_lr, cfg.grad_clip),
+            normalizer: Normalizer::new(arch.obs.state_dim()),
+            learn_normalizer: true,
+            updates: 0,
+            e: e(),
+            e2: e(),
+            aprev: e(),
+            act: e(),
+            reward: vec![],
+            notdone: vec![],
+            z: e(),
+            y: e(),
+            dq: e(),
+            dz: e(),
+            da: e(),
+            scratch: vec![],
+            arch,
+            design,
+            cfg,
+        }
+    }
+
+    /// lambda2 as the variant applies it.
+    fn lambda2(&self) -> T {
+        if self.design.smooth { T::f(self.cfg.lambda2) } else { T::zero() }
+    }
+
+    /// Loads a batch: folds its states into the normaliser (if learning it), then
+    /// normalises into the column matrices.
+    pub fn load_batch(&mut self, b: &Batch) {
+        let (n, zd, ad) = (b.len(), b.obs_dim, b.act_dim);
+        assert_eq!(zd, self.arch.zdim(), "batch obs_dim does not match the architecture");
+        assert_eq!(ad, self.arch.adim, "batch act_dim does not match the architecture");
+        if self.learn_normalizer {
+            let sd = self.arch.obs.state_dim();
+            self.scratch.clear();
+            for k in 0..n {
+                self.scratch.extend_from_slice(&b.obs[k * zd..k * zd + sd]);
+            }
+            let states = std::mem::take(&mut self.scratch);
+            self.normalizer.update(&states);
+            self.scratch = states;
+        }
+        let norm = &self.normalizer;
+        let mut tmp = vec![0.0f32; n * zd];
+        for (dst, src) in [(&mut self.e, &b.obs), (&mut self.e2, &b.next_obs)] {
+            norm.apply(src, &mut tmp);
+            ensure(dst, zd, n);
+            for (d, s) in dst.as_mut_slice().iter_mut().zip(&tmp) {
+                *d = T::of_f32(*s);
+            }
+        }
+        for (dst, src) in [(&mut self.aprev, &b.prev_action), (&mut self.act, &b.action)] {
+            ensure(dst, ad, n);
+            for (d, s) in dst.as_mut_slice().iter_mut().zip(src) {
+                *d = T::of_f32(*s);
+            }
+        }
+        self.reward = b.reward.iter().map(|r| T::of_f32(*r)).collect();
+        self.notdone = b.done.iter().map(|d| T::one() - T::of_f32(*d)).collect();
+    }
+
+    /// One full update on a batch: critic (and encoder), then actor, then targets.
+    pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        self.load_batch(b);
+        let mut st = self.critic_step_grads();
+        let clip_norm = {
+            let mut ps = self.critic.params_mut();
+            if let Some(e) = &mut self.encoder {
+                ps.extend(e.params_mut());
+            }
+            self.opt_critic.step(ps)
+        };
+        st.critic_grad_norm = clip_norm.to_f32();
+        let (la, sm) = self.actor_step_grads();
+        st.actor_loss = la.to_f32();
+        st.smooth = sm.to_f32();
+        st.actor_grad_norm = self.opt_actor.step(self.actor.params_mut()).to_f32();
+        self.soft_update();
+        self.updates += 1;
+        st
+    }
+
+    /// TD targets y = r + gamma (1 - done) Q'(z'^, mu'(z'^)) (eq. 6), z'^ from the
+    /// target encoder with a_t as the next step's previous action.
+    fn targets(&mut self) -> &DMatrix<T> {
+        let n = self.reward.len();
+        let z2 = match &mut self.encoder_t {
+            Some(enc) => enc.forward(&self.e2, &self.act),
+            None => &self.e2,
+        };
+        let a2 = self.actor_t.forward(z2);
+        let q2 = self.critic_t.forward(z2, a2);
+        ensure(&mut self.y, 1, n);
+        let g = T::f(self.cfg.gamma);
+        for k in 0..n {
+            self.y[k] = self.reward[k] + g * self.notdone[k] * q2[k];
+        }
+        &self.y
+    }
+
+    /// Critic loss L = mean (Q - y)^2 + lambda1 mean ||z^||_1, with its gradients in
+    /// the critic's and the encoder's params. Keeps z^ for the actor step.
+    pub fn critic_step_grads(&mut self) -> UpdateStats {
+        self.targets();
+        let n = self.reward.len();
+        let nf = T::f(n as f64);
+        let l1 = T::f(self.cfg.lambda1);
+        // Backward passes write (not add) gradients: no zeroing needed.
+        let z = match &mut self.encoder {
+            Some(enc) => enc.forward(&self.e, &self.aprev),
+            None => &self.e,
+        };
+        ensure(&mut self.z, z.nrows(), z.ncols());
+        self.z.copy_from(z);
+        let q = self.critic.forward(&self.z, &self.act);
+        ensure(&mut self.dq, 1, n);
+        let (mut loss, mut qm, mut ym) = (T::zero(), T::zero(), T::zero());
+        for k in 0..n {
+            let d = q[k] - self.y[k];
+            loss += d * d;
+            qm += q[k];
+            ym += self.y[k];
+            self.dq[k] = T::f(2.0) * d / nf;
+        }
+        let zl1 = self.z.as_slice().iter().map(|v| v.abs()).sum::<T>() / nf;
+        let total = loss / nf + l1 * zl1;
+        let dinput = self.critic.backward(&self.dq, true);
+        if let Some(enc) = &mut self.encoder {
+            let f = self.z.nrows();
+            ensure(&mut self.dz, f, n);
+            self.dz.copy_from(&dinput.rows(0, f));
+            for (d, z) in self.dz.as_mut_slice().iter_mut().zip(self.z.as_slice().iter()) {
+                let s = if *z > T::zero() { T::one() } else if *z < T::zero() { -T::one() } else { T::zero() };
+                *d += l1 * s / nf;
+            }
+            enc.backward(&self.dz);
+        }
+        UpdateStats {
+            critic_loss: total.to_f32(),
+            q_mean: (qm / nf).to_f32(),
+            target_mean: (ym / nf).to_f32(),
+            z_l1: (zl1 / T::f(self.z.nrows() as f64)).to_f32(),
+            ..Default::default()
+        }
+    }
+
+    /// Actor loss L = -mean Q(z^, mu(z^)) + lambda2 mean ||mu(z^) - a_{t-1}||^2 on the
+    /// detached z^ of the critic step (eq. 8 and 13); gradients in the actor only.
+    /// Returns (loss, mean smoothness term).
+    pub fn actor_step_grads(&mut self) -> (T, T) {
+        let n = self.reward.len();
+        let nf = T::f(n as f64);
+        let l2 = self.lambda2();
+        let a = self.actor.forward(&self.z).clone();
+        let q = self.critic.forward(&self.z, &a);
+        let qmean = q.as_slice().iter().copied().sum::<T>() / nf;
+        ensure(&mut self.dq, 1, n);
+        self.dq.as_mut_slice().fill(-T::one() / nf);
+        let dinput = self.critic.backward(&self.dq, false);
+        let f = self.z.nrows();
+        let ad = self.arch.adim;
+        ensure(&mut self.da, ad, n);
+        self.da.copy_from(&dinput.rows(f, ad));
+        let mut smooth = T::zero();
+        for ((d, a), p) in self.da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()) {
+            let diff = *a - *p;
+            smooth += diff * diff;
+            *d += T::f(2.0) * l2 * diff / nf;
+        }
+        self.actor.backward(&self.da);
+        let smooth = smooth / nf;
+        (-qmean + l2 * smooth, smooth)
+    }
+
+    /// Polyak averaging of all three target networks (tau of Table 4).
+    pub fn soft_update(&mut self) {
+        let tau = T::f(self.cfg.tau);
+        if let (Some(t), Some(o)) = (&mut self.encoder_t, &self.encoder) {
+            t.soft_update_from(o, tau);
+        }
+        self.actor_t.soft_update_from(&self.actor, tau);
+        self.critic_t.soft_update_from(&self.critic, tau);
+    }
+
+    /// Deterministic actions for a batch of normalised states (columns), given the
+    /// previous actions (columns).
+    pub fn act_normalized(&mut self, e: &DMatrix<T>, aprev: &DMatrix<T>) -> &DMatrix<T> {
+        let z = match &mut self.encoder {
+            Some(enc) => enc.forward(e, aprev),
+            None => e,
+        };
+        self.actor.forward(z)
+    }
+
+    /// Every parameter group in export order: (prefix, params).
+    pub fn groups(&self) -> Vec<(&'static str, Vec<&Param<T>>)> {
+        let mut g = vec![];
+        if let Some(e) = &self.encoder {
+            g.push(("", e.params()));
+        }
+        g.push(("", self.actor.params()));
+        g.push(("", self.critic.params()));
+        if let Some(e) = &self.encoder_t {
+            g.push(("target.", e.params()));
+        }
+        g.push(("target.", self.actor_t.params()));
+        g.push(("target.", self.critic_t.params()));
+        g
+    }
+
+    pub fn groups_mut(&mut self) -> Vec<(&'static str, Vec<&mut Param<T>>)> {
+        let mut g = vec![];
+        if let Some(e) = &mut self.encoder {
+            g.push(("", e.params_mut()));
+        }
+        g.push(("", self.actor.params_mut()));
+        g.push(("", self.critic.params_mut()));
+        if let Some(e) = &mut self.encoder_t {
+            g.push(("target.", e.params_mut()));
+        }
+        g.push(("target.", self.actor_t.params_mut()));
+        g.push(("target.", self.critic_t.params_mut()));
+        g
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::arch::Variant;
+    use crate::gradcheck::numeric;
+    use crate::obs::ObsConfig;
+    use rand::{RngExt, SeedableRng};
+
+    fn small(variant: Variant) -> Arch {
+        Arch { variant, obs: ObsConfig { sectors: 1 }, adim: 2, latent: 5, hidden: 7, alpha: 0.5, beta: 0.3, ppo_encoder: false }
+    }
+
+    pub(crate) fn batch(arch: &Arch, n: usize, seed: u64) -> Batch {
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+        let zd = arch.zdim();
+        let mut v = |k: usize, lo: f32, hi: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(lo..hi)).collect() };
+        Batch {
+            obs_dim: zd,
+            act_dim: 2,
+            obs: v(n * zd, -3.0, 3.0),
+            next_obs: v(n * zd, -3.0, 3.0),
+            action: v(n * 2, -1.0, 1.0),
+            prev_action: v(n * 2, -1.0, 1.0),
+            reward: v(n, -1.0, 1.0),
+            done: (0..n).map(|k| (k % 3 == 0) as u8 as f32).collect(),
+            ..Default::default()
+        }
+    }
+
+    /// Scales the last layers up so that tanh and the critic are far from linear.
+    fn sharpen(d: &mut Ddpg<f64>) {
+        for v in d.actor.body.layers[2].w.value.iter_mut() {
+            *v *= 200.0;
+        }
+        for v in d.critic.body.layers[2].w.value.iter_mut() {
+            *v *= 100.0;
+        }
+        d.critic_t.copy_from(&d.critic);
+        d.actor_t.copy_from(&d.actor);
+    }
+
+    fn pick(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
+        let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
+        if which == "critic" {
+            if let Some(e) = &dd.encoder {
+                v.extend(e.params());
+            }
+        }
+        v.iter().map(|p| p.value.clone()).collect()
+    }
+
+    fn grads(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
+        let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
+        if which == "critic" {
+            if let Some(e) = &dd.encoder {
+                v.extend(e.params());
+            }
+        }
+        v.iter().map(|p| p.grad.clone()).collect()
+    }
+
+    fn check_group(d: &Ddpg<f64>, which: &str, loss: &dyn Fn(&mut Ddpg<f64>) -> f64) -> f64 {
+        let mut worst = 0.0f64;
+        for (k, (v, g)) in pick(d, which).iter().zip(grads(d, which)).enumerate() {
+            let num = numeric(v, 1e-6, |x| {
+                let mut dd = d.clone();
+                {
+                    let mut ps: Vec<&mut Param<f64>> = if which == "critic" { dd.critic.params_mut() } else { dd.actor.params_mut() };
+                    if which == "critic" {
+                        if let Some(e) = &mut dd.encoder {
+                            ps.extend(e.params_mut());
+                        }
+                    }
+                    ps[k].value.copy_from(x);
+                }
+                loss(&mut dd)
+            });
+            worst = worst.max(crate::gradcheck::max_rel_err(&g, &num));
+        }
+        worst
+    }
+
+    #[test]
+    fn full_losses_match_finite_differences() {
+        for variant in [Variant::Full, Variant::NoDr, Variant::NoGate, Variant::NoSmooth] {
+            let arch = small(variant);
+            let mut d = Ddpg::<f64>::new(arch.clone(), DdpgConfig { lambda1: 0.05, lambda2: 0.3, ..Default::default() }, 3);
+            sharpen(&mut d);
+            let b = batch(&arch, 9, 4);
+            d.load_batch(&b);
+            d.learn_normalizer = false;
+            let st = d.critic_step_grads();
+            let critic_loss = |dd: &mut Ddpg<f64>| dd.critic_step_grads().critic_loss as f64;
+            // Exact f64 loss (the stats are f32): recompute here.
+            let exact = |dd: &mut Ddpg<f64>| -> f64 {
+                dd.targets();
+                let z = match &mut dd.encoder { Some(e) => e.forward(&dd.e, &dd.aprev).clone(), None => dd.e.clone() };
+                let q = dd.critic.forward(&z, &dd.act).clone();
+                let n = q.len() as f64;
+                q.iter().zip(dd.y.iter()).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n + dd.cfg.lambda1 * z.iter().map(|v| v.abs()).sum::<f64>() / n
+            };
+            assert!((critic_loss(&mut d.clone()) - exact(&mut d.clone())).abs() < 1e-4 * (1.0 + st.critic_loss.abs() as f64));
+            let err = check_group(&d, "critic", &exact);
+            assert!(err < 1e-5, "{variant:?} critic+encoder loss gradient error {err}");
+            d.actor_step_grads();
+            let actor_exact = |dd: &mut Ddpg<f64>| dd.actor_step_grads().0;
+            let err = check_group(&d, "actor", &actor_exact);
+            assert!(err < 1e-5, "{variant:?} actor loss gradient error {err}");
+        }
+    }
+
+    #[test]
+    fn actor_step_leaves_the_encoder_alone() {
+        let arch = small(Variant::Full);
+        let mut d = Ddpg::<f64>::new(arch.clone(), DdpgConfig::default(), 1);
+        d.load_batch(&batch(&arch, 16, 2));
+        d.critic_step_grads();
+        let enc_grads: Vec<DMatrix<f64>> = d.encoder.as_ref().unwrap().params().iter().map(|p| p.grad.clone()).collect();
+        let critic_grads: Vec<DMatrix<f64>> = d.critic.params().iter().map(|p| p.grad.clone()).collect();
+        assert!(enc_grads.iter().any(|g| g.abs().max() > 0.0), "the critic loss trains the encoder");
+        d.actor_step_grads();
+        let after: Vec<DMatrix<f64>> = d.encoder.as_ref().unwrap().params().iter().map(|p| p.grad.clone()).collect();
+        assert_eq!(enc_grads, after, "the actor loss must not reach the encoder");
+        let critic_after: Vec<DMatrix<f64>> = d.critic.params().iter().map(|p| p.grad.clone()).collect();
+        assert_eq!(critic_grads, critic_after, "the actor loss must not train the critic");
+    }
+
+    #[test]
+    fn updates_are_deterministic_and_move_targets_slowly() {
+        let arch = small(Variant::Full);
+        let b = batch(&arch, 32, 7);
+        let run = || {
+            let mut d = Ddpg::<f32>::new(arch.clone(), DdpgConfig::default(), 5);
+            for _ in 0..20 {
+                d.update(&b);
+            }
+            d
+        };
+        let (a, c) = (run(), run());
+        assert_eq!(a.actor.params()[0].value, c.actor.params()[0].value);
+        let online = &a.critic.params()[0].value;
+        let target = &a.critic_t.params()[0].value;
+        let init = Ddpg::<f32>::new(arch, DdpgConfig::default(), 5);
+        let start = &init.critic.params()[0].value;
+        // After 20 soft updates at tau = 0.005 the target moved about 10% of the way.
+        let moved = (target - start).norm() / (online - start).norm();
+        assert!(moved > 0.02 && moved < 0.2, "{moved}");
+    }
+}

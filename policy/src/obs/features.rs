@@ -1,0 +1,204 @@
+//! The raw navigation state s_t of eq. 1 and Table 2, with every feature defined
+//! exactly (also in docs/observation.md). Angles are radians, positions metres in the
+//! map frame, bearings relative to the heading (counter-clockwise positive).
+//!
+//! | index | feature | definition |
+//! |---|---|---|
+//! | 0, 1 | x, y | robot position |
+//! | 2, 3 | x_g - x, y_g - y | goal displacement, map frame |
+//! | 4 | d_g | goal distance, norm of the above |
+//! | 5, 6 | sin phi, cos phi | relative bearing phi = atan2(y_g - y, x_g - x) - theta |
+//! | 7, 8 | v, omega | linear and angular velocity |
+//! | 9 | d_f | min range over beams with abs(angle) <= 15 deg |
+//! | 10 | d_l | min range over beams with angle in [60, 120] deg |
+//! | 11 | d_r | min range over beams with angle in [-120, -60] deg |
+//! | 12 | w | traversable width: min over [30, 150] deg of r sin(angle) plus min over [-150, -30] deg of r abs(sin(angle)) |
+//! | 13, 14 | a_{t-1} | previous normalised action (dv, domega) |
+//! | 15.. | m_k | K sector minima: the scan's beams split in K equal consecutive groups |
+//!
+//! Ranges: `+inf`, NaN (no or bad return) and values above `range_max` count as
+//! `range_max`; `-inf` (closer than `range_min`) and values below it count as
+//! `range_min`. A region with no beams (a narrow field of view) reads `range_max`;
+//! the width is capped at twice `range_max`.
+
+use serde::{Deserialize, Serialize};
+
+/// Features before the K sector minima.
+pub const BASE_FEATURES: usize = 15;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObsConfig {
+    /// K: number of lidar sector minima (0 allowed).
+    pub sectors: usize,
+}
+
+impl Default for ObsConfig {
+    fn default() -> Self {
+        ObsConfig { sectors: 21 }
+    }
+}
+
+impl ObsConfig {
+    /// Size of s_t.
+    pub fn state_dim(&self) -> usize {
+        BASE_FEATURES + self.sectors
+    }
+    /// Size of z_t = [s_t, s_{t-1}].
+    pub fn stacked_dim(&self) -> usize {
+        2 * self.state_dim()
+    }
+}
+
+/// A LaserScan-shaped view (the fields of `sensor_msgs/LaserScan` the features use).
+#[derive(Clone, Copy, Debug)]
+pub struct ScanView<'a> {
+    pub angle_min: f32,
+    pub angle_increment: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub ranges: &'a [f32],
+}
+
+/// Everything the raw state is computed from.
+#[derive(Clone, Copy, Debug)]
+pub struct ObsInput<'a> {
+    /// x, y, heading.
+    pub pose: [f32; 3],
+    /// v, omega.
+    pub velocity: [f32; 2],
+    pub goal: [f32; 2],
+    pub scan: ScanView<'a>,
+    pub prev_action: [f32; 2],
+}
+
+#[inline]
+fn clean(r: f32, lo: f32, hi: f32) -> f32 {
+    if r.is_nan() || r > hi {
+        hi
+    } else if r < lo {
+        lo
+    } else {
+        r
+    }
+}
+
+/// Writes s_t into `out` (length `cfg.state_dim()`). Allocates nothing.
+pub fn raw_state(cfg: &ObsConfig, inp: &ObsInput, out: &mut [f32]) {
+    assert_eq!(out.len(), cfg.state_dim(), "raw state buffer size");
+    let [x, y, th] = inp.pose;
+    let (dx, dy) = (inp.goal[0] - x, inp.goal[1] - y);
+    let phi = dy.atan2(dx) - th;
+    out[0] = x;
+    out[1] = y;
+    out[2] = dx;
+    out[3] = dy;
+    out[4] = (dx * dx + dy * dy).sqrt();
+    out[5] = phi.sin();
+    out[6] = phi.cos();
+    out[7] = inp.velocity[0];
+    out[8] = inp.velocity[1];
+    let s = &inp.scan;
+    let (lo, hi) = (s.range_min.max(0.0), s.range_max);
+    let deg = std::f32::consts::PI / 180.0;
+    let (mut front, mut left, mut right) = (hi, hi, hi);
+    let (mut wl, mut wr) = (hi, hi);
+    let n = s.ranges.len();
+    let (pi, tau) = (std::f32::consts::PI, std::f32::consts::TAU);
+    let (sin_inc, cos_inc) = s.angle_increment.sin_cos();
+    let (mut sa, mut ca) = (0.0f32, 1.0f32);
+    for (i, &r) in s.ranges.iter().enumerate() {
+        let r = clean(r, lo, hi);
+        // Wrap into (-pi, pi] so a scan starting at 0 reads the same as one at -pi.
+        let mut a = s.angle_min + s.angle_increment * i as f32;
+        while a > pi {
+            a -= tau;
+        }
+        while a <= -pi {
+            a += tau;
+        }
+        // sin a by rotation, re-anchored every 32 beams to bound the drift.
+        if i % 32 == 0 {
+            (sa, ca) = a.sin_cos();
+        } else {
+            (sa, ca) = (sa * cos_inc + ca * sin_inc, ca * cos_inc - sa * sin_inc);
+        }
+        if a.abs() <= 15.0 * deg {
+            front = front.min(r);
+        }
+        if (60.0 * deg..=120.0 * deg).contains(&a) {
+            left = left.min(r);
+        }
+        if (-120.0 * deg..=-60.0 * deg).contains(&a) {
+            right = right.min(r);
+        }
+        if (30.0 * deg..=150.0 * deg).contains(&a) {
+            wl = wl.min(r * sa);
+        }
+        if (-150.0 * deg..=-30.0 * deg).contains(&a) {
+            wr = wr.min(r * -sa);
+        }
+    }
+    out[9] = front;
+    out[10] = left;
+    out[11] = right;
+    out[12] = (wl + wr).min(2.0 * hi);
+    out[13] = inp.prev_action[0];
+    out[14] = inp.prev_action[1];
+    let k = cfg.sectors;
+    if k > 0 {
+        let sec = &mut out[BASE_FEATURES..];
+        sec.iter_mut().for_each(|v| *v = hi);
+        for (i, &r) in s.ranges.iter().enumerate() {
+            let j = (i * k / n.max(1)).min(k - 1);
+            sec[j] = sec[j].min(clean(r, lo, hi));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scan(ranges: &[f32]) -> ScanView<'_> {
+        let n = ranges.len();
+        ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.1, range_max: 6.0, ranges }
+    }
+
+    #[test]
+    fn features_by_hand() {
+        // 8 beams: -180, -135, -90, -45, 0, 45, 90, 135 degrees.
+        let ranges = [5.0, 4.0, 1.0, f32::INFINITY, 2.0, f32::NAN, 3.0, f32::NEG_INFINITY];
+        let cfg = ObsConfig { sectors: 4 };
+        let inp = ObsInput { pose: [1.0, 2.0, std::f32::consts::FRAC_PI_2], velocity: [0.5, -0.2], goal: [1.0, 5.0], scan: scan(&ranges), prev_action: [0.1, -0.3] };
+        let mut s = vec![0.0; cfg.state_dim()];
+        raw_state(&cfg, &inp, &mut s);
+        assert_eq!(&s[0..5], &[1.0, 2.0, 0.0, 3.0, 3.0]);
+        // Goal straight ahead: bearing 0.
+        assert!(s[5].abs() < 1e-6 && (s[6] - 1.0).abs() < 1e-6);
+        assert_eq!(&s[7..9], &[0.5, -0.2]);
+        assert_eq!(s[9], 2.0, "front = beam at 0 deg");
+        assert_eq!(s[10], 3.0, "left = beam at 90 deg");
+        assert_eq!(s[11], 1.0, "right = beam at -90 deg");
+        // Width: left side {45: NaN->6, 90: 3, 135: -inf->0.1} -> min r sin a = 0.1 sin 135;
+        // right side {-135: 4, -90: 1, -45: inf->6} -> min = 1.
+        let want_w = 0.1 * (135f32).to_radians().sin() + 1.0;
+        assert!((s[12] - want_w).abs() < 1e-5, "{}", s[12]);
+        assert_eq!(&s[13..15], &[0.1, -0.3]);
+        // Sectors of two beams each.
+        assert_eq!(&s[15..19], &[4.0, 1.0, 2.0, 0.1]);
+    }
+
+    #[test]
+    fn no_sectors_and_narrow_fov() {
+        let ranges = [1.0, 2.0, 3.0];
+        let cfg = ObsConfig { sectors: 0 };
+        let sv = ScanView { angle_min: -0.1, angle_increment: 0.1, range_min: 0.0, range_max: 6.0, ranges: &ranges };
+        let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
+        let mut s = vec![0.0; cfg.state_dim()];
+        raw_state(&cfg, &inp, &mut s);
+        assert_eq!(s.len(), BASE_FEATURES);
+        assert_eq!((s[9], s[10], s[11]), (1.0, 6.0, 6.0));
+        assert_eq!(s[12], 12.0);
+    }
+}

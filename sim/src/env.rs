@@ -1,0 +1,502 @@
+//! One navigation episode at a time: robot, moving units, lidar, guide path, reward
+//! and metrics. `step` allocates nothing; `reset` is fully determined by its seed.
+
+use crate::geom::{wrap_angle, Obstacle, Rect, Vec2};
+use crate::lidar::{LaserScan, Lidar};
+use crate::metrics::{EpisodeMetrics, MetricsTracker, Outcome};
+use crate::movers::{BehaviourSpec, Behaviour, Mover, MoverSpec, Surroundings};
+use crate::plan::path::PathTracker;
+use crate::plan::Path;
+use crate::reward::{RewardConfig, RewardTerms};
+use crate::robot::{integrate_arc, RobotState};
+use crate::scenario::Scenario;
+use crate::world::QueryScratch;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// Episode settings beyond the scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    pub reward: RewardConfig,
+    /// Distance of the carrot (the local goal given to controllers) along the guide path (m).
+    pub lookahead: f32,
+    /// Lateral distance from the guide path that triggers a replan (m).
+    pub replan_offset: f32,
+    /// Keep per-step trajectories for rendering.
+    pub record: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        EnvConfig { reward: RewardConfig::default(), lookahead: 1.5, replan_offset: 2.0, record: false }
+    }
+}
+
+/// What a controller (policy, DWA, the robot) sees.
+#[derive(Clone, Copy, Debug)]
+pub struct Sensors<'a> {
+    /// x, y, heading.
+    pub pose: [f32; 3],
+    /// v, omega.
+    pub velocity: [f32; 2],
+    /// The local goal: the carrot on the guide path.
+    pub goal: [f32; 2],
+    /// The leg's target.
+    pub target: [f32; 2],
+    pub scan: &'a LaserScan,
+    /// The previous normalised action.
+    pub prev_action: [f32; 2],
+}
+
+/// Result of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepResult {
+    pub reward: f32,
+    pub terms: RewardTerms,
+    /// Set when the episode ended on this step.
+    pub outcome: Option<Outcome>,
+}
+
+/// Per-step trajectories for rendering.
+#[derive(Clone, Debug, Default)]
+pub struct Recording {
+    pub robot: Vec<RobotState>,
+    pub movers: Vec<Vec<Vec2>>,
+    pub collision: Option<Vec2>,
+}
+
+pub struct Env {
+    pub scenario: Arc<Scenario>,
+    pub cfg: EnvConfig,
+    leg: usize,
+    robot: RobotState,
+    prev_action: [f32; 2],
+    movers: Vec<Mover>,
+    bodies: Vec<Obstacle>,
+    lidar: Lidar,
+    scan: LaserScan,
+    rng: Pcg64Mcg,
+    steps: u32,
+    goal: Vec2,
+    shortest: f32,
+    guide: Arc<Path>,
+    tracker: PathTracker,
+    remaining: f32,
+    clearance: f32,
+    metrics: MetricsTracker,
+    outcome: Option<Outcome>,
+    recording: Option<Recording>,
+    scratch: QueryScratch,
+}
+
+/// Spacing of the collision checks along one step's arc (m).
+const SWEEP_STEP: f32 = 0.05;
+
+impl Env {
+    pub fn new(scenario: Arc<Scenario>, cfg: EnvConfig) -> Env {
+        let lidar = Lidar::new(scenario.lidar.clone());
+        let scan = LaserScan::empty(&scenario.lidar);
+        let leg = &scenario.legs[0];
+        let (goal, guide, shortest) = (leg.goal, leg.guide.clone(), leg.shortest);
+        let tracker = PathTracker::new(&guide, leg.start);
+        let mut env = Env {
+            cfg,
+            leg: 0,
+            robot: RobotState::default(),
+            prev_action: [0.0; 2],
+            movers: Vec::new(),
+            bodies: Vec::new(),
+            lidar,
+            scan,
+            rng: Pcg64Mcg::seed_from_u64(0),
+            steps: 0,
+            goal,
+            shortest,
+            guide,
+            tracker,
+            remaining: 0.0,
+            clearance: 0.0,
+            metrics: MetricsTracker::new(),
+            outcome: None,
+            recording: None,
+            scratch: QueryScratch::default(),
+            scenario,
+        };
+        env.reset(0, 0);
+        env
+    }
+
+    /// Starts leg `leg` of the scenario; everything random is drawn from `seed`.
+    pub fn reset(&mut self, leg: usize, seed: u64) {
+        let sc = self.scenario.clone();
+        let leg = leg % sc.legs.len();
+        let l = &sc.legs[leg];
+        self.rng = Pcg64Mcg::seed_from_u64(seed);
+        let heading = match (leg, sc.start_heading) {
+            (0, Some(h)) => h,
+            _ => self.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+        };
+        self.begin(leg, l.start, heading, l.goal, l.guide.clone(), l.shortest);
+    }
+
+    /// Starts an episode from an arbitrary free pose toward the leg's goal, guided by a
+    /// straight line (no planning: used where resets must be cheap, as in benchmarks).
+    pub fn reset_at(&mut self, leg: usize, start: Vec2, heading: f32, seed: u64) {
+        let sc = self.scenario.clone();
+        let leg = leg % sc.legs.len();
+        let goal = sc.legs[leg].goal;
+        self.rng = Pcg64Mcg::seed_from_u64(seed);
+        let straight = Arc::new(Path::new(vec![start, goal]));
+        let d = (goal - start).length();
+        self.begin(leg, start, heading, goal, straight, d);
+    }
+
+    /// A random collision-free start position, drawn from `rng`.
+    pub fn random_free_point<R: Rng>(&self, rng: &mut R, clearance: f32) -> Vec2 {
+        let b = self.scenario.world.bounds;
+        for _ in 0..1000 {
+            let p = Vec2::new(rng.random_range(b.min.x..b.max.x), rng.random_range(b.min.y..b.max.y));
+            if self.scenario.world.clearance(p, clearance + 0.1) >= clearance {
+                return p;
+            }
+        }
+        self.scenario.legs[0].start
+    }
+
+    fn begin(&mut self, leg: usize, start: Vec2, heading: f32, goal: Vec2, guide: Arc<Path>, shortest: f32) {
+        self.leg = leg;
+        self.robot = RobotState { x: start.x, y: start.y, theta: wrap_angle(heading), v: 0.0, w: 0.0 };
+        self.prev_action = [0.0; 2];
+        self.steps = 0;
+        self.goal = goal;
+        self.shortest = shortest;
+        self.tracker = PathTracker::new(&guide, start);
+        self.guide = guide;
+        self.remaining = self.tracker.remaining(&self.guide);
+        self.outcome = None;
+        self.metrics = MetricsTracker::new();
+        self.spawn_movers(start);
+        self.recording = self.cfg.record.then(|| Recording {
+            robot: vec![self.robot],
+            movers: self.movers.iter().map(|m| vec![m.pos]).collect(),
+            collision: None,
+        });
+        self.clearance = self.body_clearance(start);
+        self.scan_now();
+    }
+
+    fn spawn_movers(&mut self, robot: Vec2) {
+        let sc = self.scenario.clone();
+        self.movers.clear();
+        self.bodies.clear();
+        for spec in &sc.movers {
+            let m = self.instantiate(spec, robot);
+            self.bodies.push(m.body.clone());
+            self.movers.push(m);
+        }
+    }
+
+    /// Draws a unit's speed, behaviour and parameters for this episode.
+    fn instantiate(&mut self, spec: &MoverSpec, robot: Vec2) -> Mover {
+        let sc = self.scenario.clone();
+        let world = &sc.world;
+        let rng = &mut self.rng;
+        let area = spec.area.map(|[a, b]| Rect::new(Vec2::new(a[0], a[1]), Vec2::new(b[0], b[1]))).unwrap_or(world.bounds);
+        let speed = spec.speed.draw(rng);
+        let heading = spec.heading.unwrap_or_else(|| rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
+        let r = spec.shape.bounding_radius();
+        let free = |p: Vec2| area.contains_disc(p, r) && world.clearance(p, r + 0.2) >= r + 0.05;
+        let random_free = |rng: &mut Pcg64Mcg, inside: Rect| -> Option<Vec2> {
+            (0..100).map(|_| Vec2::new(rng.random_range(inside.min.x..inside.max.x), rng.random_range(inside.min.y..inside.max.y))).find(|&p| free(p))
+        };
+        let mut start = Vec2::new(spec.start[0], spec.start[1]);
+        let b = &spec.behaviours[rng.random_range(0..spec.behaviours.len())];
+        let mut unit_area = area;
+        let behaviour = match b {
+            BehaviourSpec::Bounce => Behaviour::Bounce,
+            BehaviourSpec::Wander { turn_std } => Behaviour::Wander { turn_std: turn_std.draw(rng) },
+            BehaviourSpec::Zigzag { amplitude, period } => Behaviour::Zigzag { base: heading, amplitude: amplitude.draw(rng), period: period.draw(rng).max(0.1) },
+            BehaviourSpec::Patrol { waypoints, count } => {
+                let pts: Vec<Vec2> = if waypoints.is_empty() {
+                    (0..*count).filter_map(|_| random_free(rng, area)).collect()
+                } else {
+                    waypoints.iter().map(|w| Vec2::new(w[0], w[1])).collect()
+                };
+                if pts.is_empty() { Behaviour::Bounce } else { Behaviour::Patrol { waypoints: pts, next: 0 } }
+            }
+            BehaviourSpec::Cross { half_width } => {
+                // Across the guide path, somewhere in its middle part, where the whole
+                // crossing line is open (never in a doorway).
+                let g = self.guide.clone();
+                let w = half_width.draw(rng);
+                unit_area = world.bounds;
+                let grid = &sc.planner.grid;
+                let mut ends = None;
+                for _ in 0..30 {
+                    let s = rng.random_range(0.3..0.7) * g.length();
+                    let c = g.point_at(s);
+                    let t = g.point_at(s + 0.2) - g.point_at(s - 0.2);
+                    if t.length() < 1e-6 {
+                        continue;
+                    }
+                    let n = Vec2::new(-t.y, t.x) / t.length();
+                    let (a, b) = (c + n * w, c - n * w);
+                    if grid.segment_clear(a, b, r + 0.1) {
+                        ends = Some([a, b]);
+                        break;
+                    }
+                }
+                match ends {
+                    Some(ends) => {
+                        let first = rng.random_range(0..2usize);
+                        start = ends[first];
+                        Behaviour::Cross { ends, toward: 1 - first }
+                    }
+                    None => Behaviour::Bounce,
+                }
+            }
+        };
+        let clear_of_robot = |p: Vec2| (p - robot).length() >= r + 1.0;
+        if !(free(start) || matches!(behaviour, Behaviour::Cross { .. })) || !clear_of_robot(start) {
+            let inside = if matches!(behaviour, Behaviour::Cross { .. }) { world.bounds } else { area };
+            for _ in 0..100 {
+                if let Some(p) = random_free(rng, inside) {
+                    if clear_of_robot(p) {
+                        start = p;
+                        break;
+                    }
+                }
+            }
+        }
+        Mover::new(spec.shape.clone(), start, heading, speed, behaviour, unit_area)
+    }
+
+    /// Advances one control period with a normalised action in [-1, 1]^2. A
+    /// non-finite action component is treated as 0.
+    pub fn step(&mut self, action: [f32; 2]) -> StepResult {
+        if let Some(o) = self.outcome {
+            return StepResult { reward: 0.0, terms: RewardTerms::default(), outcome: Some(o) };
+        }
+        let a = action.map(|x| if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 });
+        let sc = self.scenario.clone();
+        let dt = sc.control_period;
+        let r = sc.robot.radius;
+        let old = self.robot;
+        let mut next = sc.robot.step(&old, a, dt);
+        self.steps += 1;
+
+        // Sweep the arc against statics and the units' current bodies.
+        // On contact the body stays at the last free sample, never inside the obstacle.
+        let n = ((next.v * dt) / SWEEP_STEP).ceil().max(1.0) as usize;
+        let mut collided = None;
+        let mut last_free = Vec2::new(old.x, old.y);
+        for k in 1..=n {
+            let (x, y, _) = integrate_arc(old.x, old.y, old.theta, next.v, next.w, dt * k as f32 / n as f32);
+            let p = Vec2::new(x, y);
+            if sc.world.disc_collides(p, r) || self.bodies.iter().any(|b| b.distance(p) < r) {
+                collided = Some(p);
+                break;
+            }
+            last_free = p;
+        }
+        if collided.is_some() {
+            next.x = last_free.x;
+            next.y = last_free.y;
+        }
+        self.robot = next;
+        let pos = Vec2::new(next.x, next.y);
+
+        if collided.is_none() {
+            for i in 0..self.movers.len() {
+                let env = Surroundings { world: &sc.world, robot: pos, robot_radius: r, others: &self.bodies, skip: i };
+                self.movers[i].step(&env, dt, &mut self.rng, &mut self.scratch);
+                self.bodies[i] = self.movers[i].body.clone();
+            }
+            if self.bodies.iter().any(|b| b.distance(pos) < r) {
+                collided = Some(pos);
+            }
+        }
+        self.clearance = self.body_clearance(pos);
+
+        self.tracker.update(&self.guide, pos);
+        if self.tracker.offset > self.cfg.replan_offset {
+            if let Some(p) = sc.planner.guide(pos, self.goal) {
+                self.guide = Arc::new(p);
+                self.tracker = PathTracker::new(&self.guide, pos);
+                self.remaining = self.tracker.remaining(&self.guide);
+            }
+        }
+        let remaining = self.tracker.remaining(&self.guide);
+        let progress = self.remaining - remaining;
+        self.remaining = remaining;
+
+        let arrived = collided.is_none() && (pos - self.goal).length() <= sc.goal_tolerance;
+        let outcome = if collided.is_some() {
+            Some(Outcome::Collision)
+        } else if arrived {
+            Some(Outcome::Success)
+        } else if self.steps >= sc.max_steps {
+            Some(Outcome::Timeout)
+        } else {
+            None
+        };
+        let da = [a[0] - self.prev_action[0], a[1] - self.prev_action[1]];
+        let terms = self.cfg.reward.terms(progress, arrived, collided.is_some(), da, self.clearance);
+        let reward = terms.total();
+        let moved = (pos - Vec2::new(old.x, old.y)).length();
+        self.metrics.record(moved, wrap_angle(next.theta - old.theta), da, self.clearance, next.v, dt, reward);
+        self.prev_action = a;
+        self.outcome = outcome;
+        if let Some(rec) = &mut self.recording {
+            rec.robot.push(next);
+            for (trail, m) in rec.movers.iter_mut().zip(&self.movers) {
+                trail.push(m.pos);
+            }
+            rec.collision = collided;
+        }
+        self.scan_now();
+        StepResult { reward, terms, outcome }
+    }
+
+    fn body_clearance(&self, p: Vec2) -> f32 {
+        let r = self.scenario.robot.radius;
+        let mut c = self.scenario.world.clearance(p, 2.0 + r);
+        for b in &self.bodies {
+            c = c.min(b.distance(p));
+        }
+        c - r
+    }
+
+    fn scan_now(&mut self) {
+        let sc = &self.scenario;
+        self.lidar.scan(&sc.world, &self.bodies, Vec2::new(self.robot.x, self.robot.y), self.robot.theta, &mut self.rng, &mut self.scan);
+    }
+
+    pub fn sensors(&self) -> Sensors<'_> {
+        let carrot = self.tracker.carrot(&self.guide, self.cfg.lookahead);
+        Sensors {
+            pose: [self.robot.x, self.robot.y, self.robot.theta],
+            velocity: [self.robot.v, self.robot.w],
+            goal: [carrot.x, carrot.y],
+            target: [self.goal.x, self.goal.y],
+            scan: &self.scan,
+            prev_action: self.prev_action,
+        }
+    }
+
+    /// The carrot `lookahead` metres ahead on the guide path.
+    pub fn carrot(&self, lookahead: f32) -> Vec2 {
+        self.tracker.carrot(&self.guide, lookahead)
+    }
+
+    pub fn robot(&self) -> &RobotState {
+        &self.robot
+    }
+    pub fn movers(&self) -> &[Mover] {
+        &self.movers
+    }
+    pub fn leg(&self) -> usize {
+        self.leg
+    }
+    pub fn steps(&self) -> u32 {
+        self.steps
+    }
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+    pub fn clearance(&self) -> f32 {
+        self.clearance
+    }
+    pub fn guide(&self) -> &Path {
+        &self.guide
+    }
+    pub fn goal(&self) -> Vec2 {
+        self.goal
+    }
+    pub fn recording(&self) -> Option<&Recording> {
+        self.recording.as_ref()
+    }
+
+    /// Metrics of the episode so far (final once `outcome()` is set).
+    pub fn metrics(&self) -> EpisodeMetrics {
+        let dt = self.scenario.control_period;
+        self.metrics.finish(&self.scenario.name, self.leg, self.outcome.unwrap_or(Outcome::Timeout), self.shortest, dt)
+    }
+
+    /// Heap bytes this environment owns (the scenario is shared and counted apart).
+    pub fn memory_bytes(&self) -> usize {
+        let rec = self.recording.as_ref().map(|r| r.robot.capacity() * 20 + r.movers.iter().map(|t| t.capacity() * 8).sum::<usize>()).unwrap_or(0);
+        std::mem::size_of::<Env>()
+            + self.scan.ranges.capacity() * 4 * 2
+            + self.movers.capacity() * (std::mem::size_of::<Mover>() + 64)
+            + self.bodies.capacity() * (std::mem::size_of::<Obstacle>() + 64)
+            + self.guide.points.capacity() * 12
+            + rec
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::WorldFile;
+
+    fn scenario() -> Arc<Scenario> {
+        let wf = WorldFile::parse(
+            "bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nstatics:\n  - {type: circle, center: [5, 5], radius: 1}\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n",
+            "t",
+        )
+        .unwrap();
+        Arc::new(Scenario::build(wf, std::path::Path::new("."), "t").unwrap())
+    }
+
+    #[test]
+    fn same_seed_same_trajectory() {
+        let sc = scenario();
+        let run = |seed| {
+            let mut e = Env::new(sc.clone(), EnvConfig::default());
+            e.reset(0, seed);
+            let mut traj = vec![];
+            for k in 0..200 {
+                let s = e.sensors();
+                let a = [((k as f32) * 0.1).sin(), s.scan.ranges[0].min(5.0) / 5.0 - 0.5];
+                let r = e.step(a);
+                traj.push((e.robot().x.to_bits(), e.robot().y.to_bits(), r.reward.to_bits(), e.movers()[0].pos.x.to_bits()));
+                if r.outcome.is_some() {
+                    break;
+                }
+            }
+            traj
+        };
+        assert_eq!(run(5), run(5));
+        assert_ne!(run(5), run(6));
+    }
+
+    #[test]
+    fn driving_into_the_circle_collides() {
+        let mut e = Env::new(scenario(), EnvConfig::default());
+        e.reset(0, 1);
+        let mut out = None;
+        for _ in 0..300 {
+            let r = e.step([1.0, 0.0]);
+            if r.outcome.is_some() {
+                out = r.outcome;
+                break;
+            }
+        }
+        assert_eq!(out, Some(Outcome::Collision));
+        // The body stops at contact, never inside the obstacle.
+        assert!(e.robot().x < 4.0 - 0.2 + 1e-3 && e.robot().x > 3.5, "x = {}", e.robot().x);
+        assert!(e.step([1.0, 0.0]).outcome == Some(Outcome::Collision));
+    }
+
+    #[test]
+    fn nan_actions_do_not_panic() {
+        let mut e = Env::new(scenario(), EnvConfig::default());
+        let r = e.step([f32::NAN, f32::INFINITY]);
+        assert!(r.reward.is_finite());
+        assert_eq!(e.robot().v, 0.0);
+    }
+}

@@ -1,0 +1,67 @@
+//! Reward of section 3.2.2, with the constants in config.
+//!
+//! r_t = k_p (D_{t-1} - D_t)                       target approach
+//!     + R_arrive [arrived]  +  R_collide [collided] arrival bonus, collision penalty
+//!     - k_s ||a_t - a_{t-1}||^2                     smooth control
+//!     - k_c max(0, (m - c_t) / m)                   clearance penalty (optional)
+//!     - k_t                                         time cost (optional)
+//!
+//! D_t is the distance to the target along the guide path (arc length left plus the
+//! lateral offset), so that approaching through walls earns nothing; a_t is the
+//! normalised action in [-1, 1]^2; c_t is the clearance of the robot's body (m).
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// k_p: reward per metre of progress along the guide path.
+    pub progress: f32,
+    /// R_arrive: bonus on reaching the target.
+    pub arrival: f32,
+    /// R_collide: added on collision (negative).
+    pub collision: f32,
+    /// k_s: weight of the squared action change.
+    pub smooth: f32,
+    /// k_c: weight of the clearance penalty (0 disables it).
+    pub clearance: f32,
+    /// m: clearance margin (m) below which the penalty applies.
+    pub clearance_margin: f32,
+    /// k_t: cost per step (0 disables it).
+    pub time: f32,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig { progress: 1.0, arrival: 10.0, collision: -10.0, smooth: 0.05, clearance: 0.1, clearance_margin: 0.3, time: 0.01 }
+    }
+}
+
+/// The parts of one step's reward, kept apart for logging.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RewardTerms {
+    pub progress: f32,
+    pub terminal: f32,
+    pub smooth: f32,
+    pub clearance: f32,
+    pub time: f32,
+}
+
+impl RewardTerms {
+    pub fn total(&self) -> f32 {
+        self.progress + self.terminal - self.smooth - self.clearance - self.time
+    }
+}
+
+impl RewardConfig {
+    pub fn terms(&self, progress_m: f32, arrived: bool, collided: bool, da: [f32; 2], clearance: f32) -> RewardTerms {
+        let m = self.clearance_margin.max(1e-6);
+        RewardTerms {
+            progress: self.progress * progress_m,
+            terminal: if arrived { self.arrival } else { 0.0 } + if collided { self.collision } else { 0.0 },
+            smooth: self.smooth * (da[0] * da[0] + da[1] * da[1]),
+            clearance: self.clearance * ((m - clearance) / m).clamp(0.0, 1.0),
+            time: self.time,
+        }
+    }
+}

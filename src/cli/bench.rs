@@ -1,0 +1,250 @@
+//! `navrl bench <sim|learner|inference|replay>`: each prints human lines, then one
+//! JSON object as its last line.
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use navrl_sim::{Env, EnvConfig, Scenario};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    what: What,
+}
+
+#[derive(Subcommand)]
+enum What {
+    /// Simulator steps per second on one core, scan read every step.
+    Sim(SimBench),
+    /// DDPG updates per second on one thread (the reference architecture).
+    Learner(LearnerBench),
+    /// Batch-1 decision latency: normalise + stack + encoder + actor.
+    Inference(InferenceBench),
+}
+
+#[derive(Args)]
+struct ArchArgs {
+    /// Stacked state size z (2 x (15 + K sectors)).
+    #[arg(long, default_value_t = 72)]
+    zdim: usize,
+    #[arg(long, default_value_t = 32)]
+    latent: usize,
+    #[arg(long, default_value_t = 256)]
+    hidden: usize,
+    /// full, no-dr, no-gate or no-smooth.
+    #[arg(long, default_value = "full")]
+    variant: String,
+}
+
+impl ArchArgs {
+    fn arch(&self) -> Result<navrl_policy::Arch> {
+        anyhow::ensure!(self.zdim % 2 == 0 && self.zdim >= 30, "--zdim must be even and at least 30 (2 x 15 base features)");
+        let variant = navrl_policy::Variant::parse(&self.variant).with_context(|| format!("unknown variant `{}`", self.variant))?;
+        anyhow::ensure!(!variant.is_ppo(), "the learner benchmark measures DDPG variants");
+        Ok(navrl_policy::Arch {
+            variant,
+            obs: navrl_policy::obs::ObsConfig { sectors: self.zdim / 2 - navrl_policy::obs::BASE_FEATURES },
+            latent: self.latent,
+            hidden: self.hidden,
+            ..Default::default()
+        })
+    }
+}
+
+#[derive(Args)]
+struct LearnerBench {
+    #[command(flatten)]
+    arch: ArchArgs,
+    #[arg(long, default_value_t = 256)]
+    batch: usize,
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Product kernel: gemm (default) or nalgebra.
+    #[arg(long, default_value = "gemm")]
+    gemm: String,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct InferenceBench {
+    #[command(flatten)]
+    arch: ArchArgs,
+    /// Decisions to time (after 2,000 warm-up decisions).
+    #[arg(long, default_value_t = 100_000)]
+    decisions: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct SimBench {
+    /// World file; the generated 20 m x 20 m training world (test split, scenario 0) when absent.
+    #[arg(long)]
+    world: Option<PathBuf>,
+    /// Seconds to run.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Environments stepped in turn (a rollout worker's batch).
+    #[arg(long, default_value_t = 1)]
+    envs: usize,
+    /// Print only the JSON line.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(a: BenchArgs) -> Result<()> {
+    match a.what {
+        What::Sim(b) => sim(b),
+        What::Learner(b) => learner(b),
+        What::Inference(b) => inference(b),
+    }
+}
+
+fn sim(b: SimBench) -> Result<()> {
+    use rand::{RngExt, SeedableRng};
+    let (sc, name) = match &b.world {
+        Some(p) => (Scenario::load(p).with_context(|| format!("loading world {}", p.display()))?, p.display().to_string()),
+        None => (navrl_sim::scenario::generate(navrl_sim::Split::Test, 0)?, "generated 20x20 training world (test-0)".into()),
+    };
+    let sc = Arc::new(sc);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);
+    let mut envs: Vec<Env> = (0..b.envs.max(1)).map(|_| Env::new(sc.clone(), EnvConfig::default())).collect();
+    let clearance = sc.robot.radius + 0.1;
+    // Resets as ir-sim's bench does them: a random free start, on collision, arrival or 300 steps.
+    let reset = |e: &mut Env, rng: &mut rand_pcg::Pcg64Mcg| {
+        let p = e.random_free_point(rng, clearance);
+        let h = rng.random_range(-3.14..3.14);
+        let seed = rng.random();
+        e.reset_at(0, p, h, seed);
+    };
+    for e in envs.iter_mut() {
+        reset(e, &mut rng);
+    }
+    let (mut steps, mut resets, mut checksum) = (0u64, 0u64, 0.0f64);
+    let t0 = Instant::now();
+    let deadline = b.seconds;
+    while t0.elapsed().as_secs_f64() < deadline {
+        for _ in 0..256 {
+            for e in envs.iter_mut() {
+                let a = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+                let r = e.step(a);
+                // Read the scan, as a training loop would.
+                checksum += e.sensors().scan.ranges.iter().filter(|x| x.is_finite()).sum::<f32>() as f64;
+                steps += 1;
+                if r.outcome.is_some() || e.steps() >= 300 {
+                    reset(e, &mut rng);
+                    resets += 1;
+                }
+            }
+        }
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    let sps = steps as f64 / dt;
+    if !b.json {
+        println!("world: {name}");
+        println!("beams {} envs {} steps {steps} resets {resets} (scan checksum {checksum:.0})", sc.lidar.beams, envs.len());
+        println!("steps_per_s {sps:.0}");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "sim", "world": name, "steps_per_s": sps.round(), "beams": sc.lidar.beams, "envs": envs.len(), "steps": steps, "resets": resets, "seconds": dt})
+    );
+    Ok(())
+}
+
+fn random_batch(arch: &navrl_policy::Arch, n: usize, seed: u64) -> navrl_policy::Batch {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let zd = arch.zdim();
+    let mut v = |k: usize, s: f32| -> Vec<f32> { (0..k).map(|_| rng.random_range(-s..s)).collect() };
+    navrl_policy::Batch {
+        obs_dim: zd,
+        act_dim: arch.adim,
+        obs: v(n * zd, 3.0),
+        next_obs: v(n * zd, 3.0),
+        action: v(n * arch.adim, 1.0),
+        prev_action: v(n * arch.adim, 1.0),
+        reward: v(n, 1.0),
+        done: vec![0.0; n],
+        ..Default::default()
+    }
+}
+
+fn learner(b: LearnerBench) -> Result<()> {
+    let kernel = match b.gemm.as_str() {
+        "gemm" => navrl_policy::linalg::Kernel::Gemm,
+        "nalgebra" => navrl_policy::linalg::Kernel::Nalgebra,
+        other => anyhow::bail!("unknown --gemm `{other}` (gemm or nalgebra)"),
+    };
+    navrl_policy::linalg::set_kernel(kernel);
+    let arch = b.arch.arch()?;
+    let cfg = navrl_policy::DdpgConfig { batch: b.batch, ..Default::default() };
+    let mut d = navrl_policy::Ddpg::<f32>::new(arch.clone(), cfg, 0);
+    let batch = random_batch(&arch, b.batch, 1);
+    for _ in 0..20 {
+        d.update(&batch);
+    }
+    let (mut n, t0) = (0u64, Instant::now());
+    while t0.elapsed().as_secs_f64() < b.seconds {
+        d.update(&batch);
+        n += 1;
+    }
+    let dt = t0.elapsed().as_secs_f64();
+    let ups = n as f64 / dt;
+    if !b.json {
+        println!("variant {} zdim {} latent {} hidden {} batch {} kernel {}", arch.variant.name(), arch.zdim(), arch.latent, arch.hidden, b.batch, b.gemm);
+        println!("updates_per_s {ups:.1}");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "learner", "updates_per_s": (ups * 10.0).round() / 10.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "batch": b.batch, "kernel": b.gemm, "updates": n, "seconds": dt})
+    );
+    Ok(())
+}
+
+fn inference(b: InferenceBench) -> Result<()> {
+    use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
+    let arch = b.arch.arch()?;
+    let d = navrl_policy::Ddpg::<f32>::new(arch.clone(), Default::default(), 0);
+    let mut policy = navrl_policy::Policy::from_bundle(&d.export_policy(1), Some(&arch))?;
+    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
+    let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
+    let sd = arch.obs.state_dim();
+    let mut s = vec![0.0f32; sd];
+    let mut z = vec![0.0f32; 2 * sd];
+    let mut stack = FrameStack::new(sd);
+    let mut lat = Vec::with_capacity(b.decisions);
+    let mut full = Vec::with_capacity(b.decisions);
+    let mut prev = [0.0f32; 2];
+    for k in 0..b.decisions + 2000 {
+        let inp = ObsInput { pose: [k as f32 * 1e-3, 2.0, 0.3], velocity: [0.5, 0.1], goal: [9.0, 9.0], scan, prev_action: prev };
+        let t0 = Instant::now();
+        raw_state(&arch.obs, &inp, &mut s);
+        // The decision proper: stack, normalise, encode, act.
+        let t1 = Instant::now();
+        stack.push(&s, &mut z);
+        prev = policy.decide(&z, prev);
+        let t2 = Instant::now();
+        if k >= 2000 {
+            lat.push((t2 - t1).as_nanos() as f64 / 1e3);
+            full.push((t2 - t0).as_nanos() as f64 / 1e3);
+        }
+    }
+    full.sort_by(f64::total_cmp);
+    let full_p50 = full[full.len() / 2];
+    lat.sort_by(f64::total_cmp);
+    let q = |p: f64| lat[((lat.len() as f64 * p) as usize).min(lat.len() - 1)];
+    let (p50, p99) = (q(0.5), q(0.99));
+    if !b.json {
+        println!("variant {} zdim {} latent {} hidden {}: {} decisions (raw state from a 180-beam scan included)", arch.variant.name(), arch.zdim(), arch.latent, arch.hidden, lat.len());
+        println!("p50_us {p50:.2} p99_us {p99:.2} (with raw-state features from the scan: p50 {full_p50:.2} us)");
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "inference", "p50_us": (p50 * 100.0).round() / 100.0, "p99_us": (p99 * 100.0).round() / 100.0, "p50_with_features_us": (full_p50 * 100.0).round() / 100.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "decisions": lat.len(), "last_action": prev})
+    );
+    Ok(())
+}

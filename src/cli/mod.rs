@@ -1,0 +1,49 @@
+//! Command-line surface. One module per subcommand family.
+
+mod bench;
+mod sim;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "navrl", version, about = "Distributed actor-learner training of gated-encoder DDPG navigation policies")]
+struct Cli {
+    /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `navrl_learner=debug`.
+    #[arg(long, global = true, env = "NAVRL_LOG", default_value = "info")]
+    log: String,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Benchmarks; the last line printed is one JSON object.
+    Bench(bench::BenchArgs),
+    /// Simulator tools: generate scenarios, render episodes, difficulty floors.
+    Sim(sim::SimArgs),
+}
+
+pub fn init_tracing(filter: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+}
+
+pub fn run() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing(&cli.log);
+    let res = match cli.cmd {
+        Cmd::Bench(a) => bench::run(a),
+        Cmd::Sim(a) => sim::run(a),
+    };
+    match res {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("navrl: error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
