@@ -1,1 +1,13 @@
-//! stub
+//! navrl's learner service.
+//!
+//! # Layout
+//! - [`core`]: the algorithm state, weights versions, checkpoints (no networking).
+//! - [`eval`]: evaluation on the held-out split.
+//! - [`service`]: the Zenoh side: sample queries in flight, weight broadcasts,
+//!   evaluation, checkpoints.
+
+pub mod core;
+pub mod eval;
+pub mod service;
+
+pub use service::{run, LearnerConfig, LearnerIo, LearnerShared};

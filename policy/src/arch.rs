@@ -67,7 +67,7 @@ pub struct Arch {
 
 impl Default for Arch {
     fn default() -> Self {
-        Arch { variant: Variant::Full, obs: ObsConfig::default(), adim: 2, latent: 32, hidden: 256, alpha: 0.5, beta: 0.1, ppo_encoder: false }
+        Arch { variant: Variant::Full, obs: ObsConfig::default(), adim: 2, latent: 32, hidden: 128, alpha: 0.5, beta: 0.1, ppo_encoder: false }
     }
 }
 

@@ -6,6 +6,25 @@
 use crate::nn::Act;
 use crate::real::Real;
 
+/// Sets flush-to-zero and denormals-are-zero for the calling thread. Adam's moments of
+/// parameters with long-zero gradients (dead ReLU units) decay into subnormal floats,
+/// which x86 handles a hundred times slower: the update then crawls. Every update
+/// and decision calls this first; it costs a few cycles.
+#[inline]
+pub fn flush_denormals() {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: reads and writes MXCSR of this thread only; FTZ (bit 15) and DAZ (bit 6)
+    // change how subnormal results and inputs are treated, nothing else.
+    unsafe {
+        let mut csr: u32 = 0;
+        std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack));
+        let want = csr | (1 << 15) | (1 << 6);
+        if want != csr {
+            std::arch::asm!("ldmxcsr [{}]", in(reg) &want, options(nostack, readonly));
+        }
+    }
+}
+
 macro_rules! dispatch {
     ($(#[$m:meta])* pub fn $name:ident<$t:ident>($($arg:ident : $ty:ty),* $(,)?) $body:block) => {
         $(#[$m])*

@@ -27,7 +27,7 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig { kind: NoiseKind::Gaussian, sigma_start: 0.4, sigma_end: 0.1, decay_steps: 1_000_000, ou_theta: 0.15 }
+        NoiseConfig { kind: NoiseKind::Gaussian, sigma_start: 0.3, sigma_end: 0.3, decay_steps: 1_000_000, ou_theta: 0.15 }
     }
 }
 
@@ -74,7 +74,7 @@ mod tests {
 
     #[test]
     fn schedule_and_ou_correlation() {
-        let cfg = NoiseConfig::default();
+        let cfg = NoiseConfig { sigma_start: 0.4, sigma_end: 0.1, decay_steps: 1_000_000, ..NoiseConfig::default() };
         assert_eq!(cfg.sigma(0), 0.4);
         assert!((cfg.sigma(500_000) - 0.25).abs() < 1e-6);
         assert!((cfg.sigma(5_000_000) - 0.1).abs() < 1e-6);

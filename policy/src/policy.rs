@@ -109,6 +109,7 @@ impl Policy {
     /// Deterministic actions (the mean for PPO) for `n` raw stacked states laid end
     /// to end, with their previous actions; writes n x adim into `out`.
     pub fn act(&mut self, raw: &[f32], prev: &[f32], out: &mut [f32]) {
+        crate::kernels::flush_denormals();
         self.load(raw, prev);
         let e = std::mem::take(&mut self.e);
         let a = std::mem::take(&mut self.aprev);
@@ -163,7 +164,7 @@ mod tests {
     #[test]
     fn exported_policy_acts_like_the_learner() {
         let arch = Arch { obs: ObsConfig { sectors: 2 }, latent: 6, hidden: 12, ..Arch::default() };
-        let mut d = Ddpg::<f32>::new(arch.clone(), DdpgConfig::default(), 2);
+        let mut d = Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..DdpgConfig::default() }, 2);
         d.normalizer.update(&(0..17 * 40).map(|i| (i % 13) as f32 * 0.3).collect::<Vec<_>>());
         let bytes = d.export_policy(4).to_safetensors();
         let mut p = Policy::from_safetensors(&bytes, Some(&arch)).unwrap();

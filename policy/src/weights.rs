@@ -77,6 +77,11 @@ impl Bundle {
         self.tensors.push(Tensor { name: name.into(), shape, data });
     }
 
+    /// Rebuilds a bundle from wire parts (metadata pairs, named row-major tensors).
+    pub fn from_parts(meta: impl IntoIterator<Item = (String, String)>, tensors: impl IntoIterator<Item = (String, Vec<usize>, Vec<f32>)>) -> Bundle {
+        Bundle { meta: meta.into_iter().collect(), tensors: tensors.into_iter().map(|(name, shape, data)| Tensor { name, shape, data }).collect() }
+    }
+
     pub fn push(&mut self, name: &str, shape: Vec<usize>, data: Vec<f32>) {
         self.tensors.push(Tensor { name: name.into(), shape, data });
     }
@@ -186,7 +191,7 @@ impl Bundle {
             })
             .collect();
         let meta: std::collections::HashMap<String, String> = self.meta.clone().into_iter().collect();
-        safetensors::serialize(views, Some(meta)).expect("tensors serialise")
+        canonical_header(safetensors::serialize(views, Some(meta)).expect("tensors serialise"))
     }
 
     /// Parses safetensors bytes and verifies them (checksum, finiteness, version).
@@ -266,4 +271,27 @@ mod tests {
         let mut m = DMatrix::<f32>::zeros(3, 2);
         assert!(matches!(b.load_matrix("m", &mut m), Err(WeightsError::Shape { .. })));
     }
+}
+
+/// The safetensors crate writes the metadata from a `HashMap`, in a new order every
+/// process; rewriting the header with sorted keys makes equal bundles equal bytes, so a
+/// reproduced run can be checked with `cmp` or a hash.
+fn canonical_header(bytes: Vec<u8>) -> Vec<u8> {
+    use std::collections::BTreeMap;
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8-byte length")) as usize;
+    let mut header: BTreeMap<String, serde_json::Value> = serde_json::from_slice(&bytes[8..8 + n]).expect("the crate writes a JSON object");
+    if let Some(meta) = header.remove("__metadata__") {
+        let sorted: BTreeMap<String, String> = serde_json::from_value(meta).expect("metadata is string to string");
+        header.insert("__metadata__".into(), serde_json::to_value(sorted).expect("strings serialise"));
+    }
+    let mut json = serde_json::to_string(&header).expect("JSON serialises");
+    // The first tensor stays 8-byte aligned, as the crate leaves it.
+    while json.len() % 8 != 0 {
+        json.push(' ');
+    }
+    let mut out = Vec::with_capacity(8 + json.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(json.as_bytes());
+    out.extend_from_slice(&bytes[8 + n..]);
+    out
 }

@@ -3,7 +3,7 @@
 
 use crate::geom::{wrap_angle, Obstacle, Rect, Vec2};
 use crate::lidar::{LaserScan, Lidar};
-use crate::metrics::{EpisodeMetrics, MetricsTracker, Outcome};
+use crate::metrics::{EpisodeMetrics, Hit, MetricsTracker, Outcome};
 use crate::movers::{BehaviourSpec, Behaviour, Mover, MoverSpec, Surroundings};
 use crate::plan::path::PathTracker;
 use crate::plan::Path;
@@ -88,6 +88,7 @@ pub struct Env {
     clearance: f32,
     metrics: MetricsTracker,
     outcome: Option<Outcome>,
+    hit: Option<Hit>,
     recording: Option<Recording>,
     scratch: QueryScratch,
 }
@@ -121,6 +122,7 @@ impl Env {
             clearance: 0.0,
             metrics: MetricsTracker::new(),
             outcome: None,
+            hit: None,
             recording: None,
             scratch: QueryScratch::default(),
             scenario,
@@ -177,6 +179,7 @@ impl Env {
         self.guide = guide;
         self.remaining = self.tracker.remaining(&self.guide);
         self.outcome = None;
+        self.hit = None;
         self.metrics = MetricsTracker::new();
         self.spawn_movers(start);
         self.recording = self.cfg.record.then(|| Recording {
@@ -221,11 +224,25 @@ impl Env {
             BehaviourSpec::Zigzag { amplitude, period } => Behaviour::Zigzag { base: heading, amplitude: amplitude.draw(rng), period: period.draw(rng).max(0.1) },
             BehaviourSpec::Patrol { waypoints, count } => {
                 let pts: Vec<Vec2> = if waypoints.is_empty() {
-                    (0..*count).filter_map(|_| random_free(rng, area)).collect()
+                    // Drawn waypoints lie within 2.5 m of the leg's route, so that the
+                    // unit's loop meets the robot's path (a unit elsewhere teaches nothing).
+                    let g = self.guide.clone();
+                    unit_area = world.bounds;
+                    let anywhere = |p: Vec2| world.bounds.contains_disc(p, r) && world.clearance(p, r + 0.2) >= r + 0.05;
+                    let near_route = |rng: &mut Pcg64Mcg| -> Option<Vec2> {
+                        (0..50).map(|_| g.point_at(rng.random_range(0.15..0.85) * g.length()) + Vec2::new(rng.random_range(-2.5..2.5), rng.random_range(-2.5..2.5))).find(|&p| anywhere(p))
+                    };
+                    (0..*count).filter_map(|_| near_route(rng)).collect()
                 } else {
                     waypoints.iter().map(|w| Vec2::new(w[0], w[1])).collect()
                 };
-                if pts.is_empty() { Behaviour::Bounce } else { Behaviour::Patrol { waypoints: pts, next: 0 } }
+                if pts.is_empty() {
+                    Behaviour::Bounce
+                } else {
+                    start = pts[0];
+                    let next = 1 % pts.len();
+                    Behaviour::Patrol { waypoints: pts, next }
+                }
             }
             BehaviourSpec::Cross { half_width } => {
                 // Across the guide path, somewhere in its middle part, where the whole
@@ -296,8 +313,12 @@ impl Env {
         for k in 1..=n {
             let (x, y, _) = integrate_arc(old.x, old.y, old.theta, next.v, next.w, dt * k as f32 / n as f32);
             let p = Vec2::new(x, y);
-            if sc.world.disc_collides(p, r) || self.bodies.iter().any(|b| b.distance(p) < r) {
-                collided = Some(p);
+            if sc.world.disc_collides(p, r) {
+                (collided, self.hit) = (Some(p), Some(Hit::Static));
+                break;
+            }
+            if self.bodies.iter().any(|b| b.distance(p) < r) {
+                (collided, self.hit) = (Some(p), Some(Hit::Unit));
                 break;
             }
             last_free = p;
@@ -316,7 +337,7 @@ impl Env {
                 self.bodies[i] = self.movers[i].body.clone();
             }
             if self.bodies.iter().any(|b| b.distance(pos) < r) {
-                collided = Some(pos);
+                (collided, self.hit) = (Some(pos), Some(Hit::Unit));
             }
         }
         self.clearance = self.body_clearance(pos);
@@ -376,7 +397,7 @@ impl Env {
     }
 
     pub fn sensors(&self) -> Sensors<'_> {
-        let carrot = self.tracker.carrot(&self.guide, self.cfg.lookahead);
+        let carrot = self.carrot(self.cfg.lookahead);
         Sensors {
             pose: [self.robot.x, self.robot.y, self.robot.theta],
             velocity: [self.robot.v, self.robot.w],
@@ -387,9 +408,23 @@ impl Env {
         }
     }
 
-    /// The carrot `lookahead` metres ahead on the guide path.
+    /// The carrot: the farthest point of the guide path at most `lookahead` metres
+    /// ahead that the robot sees in a straight line clear of static geometry (pure
+    /// pursuit with visibility). Without the visibility test the straight line to a
+    /// carrot beyond a door cuts across the door frame.
     pub fn carrot(&self, lookahead: f32) -> Vec2 {
-        self.tracker.carrot(&self.guide, lookahead)
+        let sc = &self.scenario;
+        let p = Vec2::new(self.robot.x, self.robot.y);
+        let clear = sc.robot.radius + 0.05;
+        let mut ahead = lookahead;
+        while ahead > 0.3 {
+            let c = self.tracker.carrot(&self.guide, ahead);
+            if sc.planner.grid.segment_clear(p, c, clear) {
+                return c;
+            }
+            ahead -= 0.25;
+        }
+        self.tracker.carrot(&self.guide, ahead.max(0.3))
     }
 
     pub fn robot(&self) -> &RobotState {
@@ -423,7 +458,9 @@ impl Env {
     /// Metrics of the episode so far (final once `outcome()` is set).
     pub fn metrics(&self) -> EpisodeMetrics {
         let dt = self.scenario.control_period;
-        self.metrics.finish(&self.scenario.name, self.leg, self.outcome.unwrap_or(Outcome::Timeout), self.shortest, dt)
+        let mut m = self.metrics.finish(&self.scenario.name, self.leg, self.outcome.unwrap_or(Outcome::Timeout), self.shortest, dt);
+        m.hit = self.hit;
+        m
     }
 
     /// Heap bytes this environment owns (the scenario is shared and counted apart).

@@ -29,6 +29,16 @@ pub enum Outcome {
     Timeout,
 }
 
+/// What a collision was with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Hit {
+    /// Walls, static obstacles, the map, or the world's bounds.
+    Static,
+    /// A moving unit.
+    Unit,
+}
+
 impl Outcome {
     pub fn name(self) -> &'static str {
         match self {
@@ -45,6 +55,8 @@ pub struct EpisodeMetrics {
     pub scenario: String,
     pub leg: usize,
     pub outcome: Outcome,
+    /// Set on collisions.
+    pub hit: Option<Hit>,
     pub steps: u32,
     pub time_s: f32,
     pub path_length: f32,
@@ -110,6 +122,7 @@ impl MetricsTracker {
             scenario: scenario.to_string(),
             leg,
             outcome,
+            hit: None,
             steps: self.steps,
             time_s: self.steps as f32 * dt,
             path_length: self.path,
@@ -153,6 +166,8 @@ pub struct Summary {
     pub episodes: usize,
     pub success_rate: f32,
     pub collision_rate: f32,
+    /// Collisions with moving units (part of `collision_rate`).
+    pub unit_collision_rate: f32,
     pub timeout_rate: f32,
     /// Over successful episodes, as the paper reports it.
     pub path_length: Stat,
@@ -175,6 +190,7 @@ impl Summary {
             episodes: eps.len(),
             success_rate: rate(Outcome::Success),
             collision_rate: rate(Outcome::Collision),
+            unit_collision_rate: eps.iter().filter(|e| e.hit == Some(Hit::Unit)).count() as f32 / n,
             timeout_rate: rate(Outcome::Timeout),
             path_length: Stat::of(ok().map(|e| e.path_length)),
             time_to_goal: Stat::of(ok().map(|e| e.time_s)),

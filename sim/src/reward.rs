@@ -33,7 +33,7 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { progress: 1.0, arrival: 10.0, collision: -10.0, smooth: 0.05, clearance: 0.1, clearance_margin: 0.3, time: 0.01 }
+        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01 }
     }
 }
 

@@ -10,7 +10,9 @@ use serde::{Deserialize, Serialize};
 pub struct RobotConfig {
     /// Body radius (m).
     pub radius: f32,
-    /// Linear velocity limits (m/s). The default forbids reversing.
+    /// Linear velocity limits (m/s). A little reverse is allowed: with v_min = 0 an
+    /// action "slow down" at standstill does nothing, a dead zone in which a learned
+    /// policy can freeze (the critic sees no difference, the actor gets no gradient).
     pub v_min: f32,
     pub v_max: f32,
     /// Angular velocity limit (rad/s), symmetric.
@@ -23,7 +25,7 @@ pub struct RobotConfig {
 
 impl Default for RobotConfig {
     fn default() -> Self {
-        RobotConfig { radius: 0.2, v_min: 0.0, v_max: 1.0, w_max: 2.0, a_max: 1.5, alpha_max: 6.0 }
+        RobotConfig { radius: 0.2, v_min: -0.2, v_max: 1.0, w_max: 2.0, a_max: 1.5, alpha_max: 6.0 }
     }
 }
 
@@ -112,7 +114,9 @@ mod tests {
         }
         assert_eq!(s.v, cfg.v_max);
         assert_eq!(s.w, cfg.w_max);
-        s = cfg.step(&RobotState::default(), [-1.0, 0.0], 0.1);
-        assert_eq!(s.v, 0.0, "no reversing with v_min = 0");
+        for _ in 0..100 {
+            s = cfg.step(&s, [-1.0, 0.0], 0.1);
+        }
+        assert_eq!(s.v, cfg.v_min, "reversing stops at v_min");
     }
 }

@@ -1,7 +1,14 @@
 //! Command-line surface. One module per subcommand family.
 
 mod bench;
+mod common;
+mod config;
+mod eval;
+mod progress;
+mod report;
+mod roles;
 mod sim;
+mod train;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -10,7 +17,7 @@ use std::process::ExitCode;
 #[command(name = "navrl", version, about = "Distributed actor-learner training of gated-encoder DDPG navigation policies")]
 struct Cli {
     /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `navrl_learner=debug`.
-    #[arg(long, global = true, env = "NAVRL_LOG", default_value = "info")]
+    #[arg(long, global = true, env = "NAVRL_LOG", default_value = "info,zenoh=warn,zenoh_transport=warn")]
     log: String,
     #[command(subcommand)]
     cmd: Cmd,
@@ -18,6 +25,16 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Trains in a local cluster inside one process (the embedded default).
+    Train(train::TrainArgs),
+    /// Runs the replay server alone (a Zenoh router on tcp/0.0.0.0:7447 by default).
+    ReplayServer(roles::ReplayArgs),
+    /// Runs the learner alone.
+    Learner(roles::LearnerArgs),
+    /// Runs one rollout worker.
+    Worker(roles::WorkerArgs),
+    /// Evaluates a weights file on a split, beside DWA.
+    Eval(eval::EvalArgs),
     /// Benchmarks; the last line printed is one JSON object.
     Bench(bench::BenchArgs),
     /// Simulator tools: generate scenarios, render episodes, difficulty floors.
@@ -26,13 +43,18 @@ enum Cmd {
 
 pub fn init_tracing(filter: &str) {
     let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(|| progress::LogWriter).with_target(false).try_init();
 }
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
     init_tracing(&cli.log);
     let res = match cli.cmd {
+        Cmd::Train(a) => train::run(a),
+        Cmd::ReplayServer(a) => roles::replay(a),
+        Cmd::Learner(a) => roles::learner(a),
+        Cmd::Worker(a) => roles::worker(a),
+        Cmd::Eval(a) => eval::run(a),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),
     };

@@ -38,6 +38,9 @@ enum What {
         /// dwa, straight or random.
         #[arg(long, default_value = "dwa")]
         controller: String,
+        /// Drive with a trained policy (policy or checkpoint file) instead of `--controller`.
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Output path without extension: writes .svg and .png.
         #[arg(long, default_value = "episode")]
         out: PathBuf,
@@ -89,12 +92,19 @@ pub fn run(a: SimArgs) -> Result<()> {
             println!("{}", serde_json::Value::Object(json));
             Ok(())
         }
-        What::Render { world, split, index, leg, controller, out } => {
+        What::Render { world, split, index, leg, controller, weights, out } => {
             let sc = match world {
                 Some(p) => navrl_sim::Scenario::load(&p)?,
                 None => navrl_sim::scenario::generate(parse_split(&split)?, index)?,
             };
-            let mut ctrl = controller_by_name(&controller)?;
+            let mut ctrl: Box<dyn Controller> = match &weights {
+                Some(w) => {
+                    let bytes = std::fs::read(w).with_context(|| format!("reading {}", w.display()))?;
+                    let b = navrl_policy::Bundle::from_safetensors(&bytes).with_context(|| format!("loading {}", w.display()))?;
+                    Box::new(navrl_learner::eval::PolicyController::new(navrl_policy::Policy::from_bundle(&b, None)?))
+                }
+                None => controller_by_name(&controller)?,
+            };
             let sc = std::sync::Arc::new(sc);
             let mut env = navrl_sim::Env::new(sc.clone(), EnvConfig { record: true, ..EnvConfig::default() });
             let m = navrl_sim::eval::run_episode(&mut env, ctrl.as_mut(), leg, navrl_sim::eval::episode_seed(index as usize, leg));

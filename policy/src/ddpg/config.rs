@@ -21,10 +21,14 @@ pub struct DdpgConfig {
     pub lambda2: f64,
     /// Global gradient-norm clip per optimiser (none when absent).
     pub grad_clip: Option<f64>,
+    /// Act, evaluate and deploy with the target encoder and actor: the Polyak average
+    /// (tau) of the online ones. DDPG's online actor swings from update to update; its
+    /// average is the same policy with the swings smoothed out.
+    pub deploy_target: bool,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0) }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true }
     }
 }

@@ -149,6 +149,7 @@ impl<T: Real> Ddpg<T> {
 
     /// One full update on a batch: critic (and encoder), then actor, then targets.
     pub fn update(&mut self, b: &Batch) -> UpdateStats {
+        crate::kernels::flush_denormals();
         self.load_batch(b);
         let mut st = self.critic_step_grads();
         let clip_norm = {

@@ -25,16 +25,18 @@ pub(crate) fn get_normalizer(b: &Bundle, dim: usize) -> Result<Normalizer, Weigh
 }
 
 impl Ddpg<f32> {
-    /// Normaliser, encoder and actor: all that acting needs.
+    /// Normaliser, encoder and actor: all that acting needs (the target copies when
+    /// `deploy_target`, under the same names).
     pub fn export_policy(&self, version: u64) -> Bundle {
         let mut b = Bundle::new("policy", &self.arch);
         put_normalizer(&mut b, &self.normalizer);
-        if let Some(e) = &self.encoder {
+        let (enc, actor) = if self.cfg.deploy_target { (&self.encoder_t, &self.actor_t) } else { (&self.encoder, &self.actor) };
+        if let Some(e) = enc {
             for p in e.params() {
                 b.push_param("", p);
             }
         }
-        for p in self.actor.params() {
+        for p in actor.params() {
             b.push_param("", p);
         }
         b.set_version(version);

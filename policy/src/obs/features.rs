@@ -5,7 +5,7 @@
 //! | index | feature | definition |
 //! |---|---|---|
 //! | 0, 1 | x, y | robot position |
-//! | 2, 3 | x_g - x, y_g - y | goal displacement, map frame |
+//! | 2, 3 | (x_g - x, y_g - y) in the robot frame | goal displacement: forward, left (the paper's frame: origin at the robot's centre, X forward, Y lateral) |
 //! | 4 | d_g | goal distance, norm of the above |
 //! | 5, 6 | sin phi, cos phi | relative bearing phi = atan2(y_g - y, x_g - x) - theta |
 //! | 7, 8 | v, omega | linear and angular velocity |
@@ -89,10 +89,11 @@ pub fn raw_state(cfg: &ObsConfig, inp: &ObsInput, out: &mut [f32]) {
     let [x, y, th] = inp.pose;
     let (dx, dy) = (inp.goal[0] - x, inp.goal[1] - y);
     let phi = dy.atan2(dx) - th;
+    let (sth, cth) = th.sin_cos();
     out[0] = x;
     out[1] = y;
-    out[2] = dx;
-    out[3] = dy;
+    out[2] = cth * dx + sth * dy;
+    out[3] = -sth * dx + cth * dy;
     out[4] = (dx * dx + dy * dy).sqrt();
     out[5] = phi.sin();
     out[6] = phi.cos();
@@ -173,7 +174,9 @@ mod tests {
         let inp = ObsInput { pose: [1.0, 2.0, std::f32::consts::FRAC_PI_2], velocity: [0.5, -0.2], goal: [1.0, 5.0], scan: scan(&ranges), prev_action: [0.1, -0.3] };
         let mut s = vec![0.0; cfg.state_dim()];
         raw_state(&cfg, &inp, &mut s);
-        assert_eq!(&s[0..5], &[1.0, 2.0, 0.0, 3.0, 3.0]);
+        // Heading +y, goal 3 m north: 3 m forward, nothing to the side.
+        assert_eq!(&s[0..2], &[1.0, 2.0]);
+        assert!((s[2] - 3.0).abs() < 1e-6 && s[3].abs() < 1e-6 && s[4] == 3.0, "{:?}", &s[0..5]);
         // Goal straight ahead: bearing 0.
         assert!(s[5].abs() < 1e-6 && (s[6] - 1.0).abs() < 1e-6);
         assert_eq!(&s[7..9], &[0.5, -0.2]);

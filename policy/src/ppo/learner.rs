@@ -220,6 +220,7 @@ impl<T: Real> Ppo<T> {
 
     /// Epochs x minibatches over one rollout.
     pub fn update(&mut self, b: &Batch) -> PpoStats {
+        crate::kernels::flush_denormals();
         let p = self.prepare(b);
         let n = b.len();
         let mut idx: Vec<usize> = (0..n).collect();

@@ -274,8 +274,26 @@ impl WorldFile {
         Ok(())
     }
 
-    /// Builds the static geometry, loading maps relative to `dir`.
+    /// Builds the static geometry, loading maps relative to `dir`, and checks that the
+    /// start and the goals lie inside the bounds.
     pub fn resolve(&self, dir: &Path, name: &str) -> Result<Resolved> {
+        let res = self.resolve_statics(dir, name)?;
+        let v = |p: &[f32; 2]| Vec2::new(p[0], p[1]);
+        let s = Vec2::new(self.start[0], self.start[1]);
+        if !res.bounds.contains_disc(s, self.robot.radius) {
+            return Err(SimError::invalid(name, "start", format!("({}, {}) lies outside the bounds", s.x, s.y)));
+        }
+        for (i, g) in self.goals.iter().enumerate() {
+            if !res.bounds.contains(v(g)) {
+                return Err(SimError::invalid(name, format!("goals[{i}]"), format!("({}, {}) lies outside the bounds", g[0], g[1])));
+            }
+        }
+        Ok(res)
+    }
+
+    /// The static geometry and bounds alone: what the generator needs from a base world,
+    /// whose start and goals it replaces.
+    pub fn resolve_statics(&self, dir: &Path, name: &str) -> Result<Resolved> {
         let v = |p: &[f32; 2]| Vec2::new(p[0], p[1]);
         let mut obstacles = Vec::new();
         let mut map_bounds: Option<Rect> = None;
@@ -319,16 +337,6 @@ impl WorldFile {
             let c = [a, Vec2::new(b.x, a.y), b, Vec2::new(a.x, b.y)];
             for k in 0..4 {
                 obstacles.push(Obstacle::segment(c[k], c[(k + 1) % 4]));
-            }
-        }
-        let r = self.robot.radius;
-        let s = Vec2::new(self.start[0], self.start[1]);
-        if !bounds.contains_disc(s, r) {
-            return Err(SimError::invalid(name, "start", format!("({}, {}) lies outside the bounds", s.x, s.y)));
-        }
-        for (i, g) in self.goals.iter().enumerate() {
-            if !bounds.contains(v(g)) {
-                return Err(SimError::invalid(name, format!("goals[{i}]"), format!("({}, {}) lies outside the bounds", g[0], g[1])));
             }
         }
         Ok(Resolved { bounds, obstacles })

@@ -29,6 +29,9 @@ use std::path::Path;
 #[serde(rename_all = "snake_case")]
 pub enum Split {
     Train,
+    /// Validation: the training distribution (combinations, dynamics), its own layouts.
+    /// For model selection, so that the test split is only ever used for reporting.
+    Val,
     Test,
 }
 
@@ -36,33 +39,43 @@ impl Split {
     pub fn tag(self) -> u64 {
         match self {
             Split::Train => 0x7472_6169_6e00_0001,
+            Split::Val => 0x7661_6c00_0000_0003,
             Split::Test => 0x7465_7374_0000_0002,
         }
     }
     pub fn name(self) -> &'static str {
         match self {
             Split::Train => "train",
+            Split::Val => "val",
             Split::Test => "test",
         }
     }
     pub fn parse(s: &str) -> Option<Split> {
         match s {
             "train" => Some(Split::Train),
+            "val" => Some(Split::Val),
             "test" => Some(Split::Test),
             _ => None,
         }
     }
+    /// The split whose obstacle combinations and dynamics this one uses.
+    pub fn family(self) -> Split {
+        match self {
+            Split::Val => Split::Train,
+            s => s,
+        }
+    }
     /// Speeds (m/s) of the dynamic units.
     pub fn speeds(self) -> [f32; 2] {
-        match self {
-            Split::Train => [0.15, 0.45],
+        match self.family() {
+            Split::Train | Split::Val => [0.15, 0.45],
             Split::Test => [0.45, 0.6],
         }
     }
     /// Steering patterns of the dynamic units; one is drawn per unit and episode.
     pub fn behaviours(self) -> Vec<BehaviourSpec> {
-        match self {
-            Split::Train => vec![
+        match self.family() {
+            Split::Train | Split::Val => vec![
                 BehaviourSpec::Bounce,
                 BehaviourSpec::Patrol { waypoints: vec![], count: 3 },
                 BehaviourSpec::Wander { turn_std: Span::Range([0.3, 1.2]) },
@@ -109,7 +122,7 @@ impl Combination {
     }
 
     pub fn of(split: Split) -> Vec<Combination> {
-        Combination::all().into_iter().filter(|c| c.split() == split).collect()
+        Combination::all().into_iter().filter(|c| c.split() == split.family()).collect()
     }
 
     pub fn label(&self) -> String {
@@ -128,6 +141,9 @@ pub struct GenConfig {
     pub leg_length: [f32; 2],
     /// Gap kept between obstacle groups (m), so that corridors stay passable.
     pub gap: f32,
+    /// Free space a start or target keeps around the robot's body (m): targets sit in
+    /// open floor, not wedged against a wall. Cramped maps need less.
+    pub target_clearance: f32,
     pub robot: RobotConfig,
     pub lidar: LidarConfig,
 }
@@ -141,6 +157,7 @@ impl Default for GenConfig {
             targets: 12,
             leg_length: [14.0, 23.0],
             gap: 0.9,
+            target_clearance: 0.5,
             robot: RobotConfig::default(),
             lidar: LidarConfig::default(),
         }
@@ -176,9 +193,10 @@ pub fn generate_with(cfg: &GenConfig, split: Split, index: u64) -> Result<Scenar
 /// Places targets and dynamic units on an existing world (a ROS map, say).
 pub fn generate_on(base: &WorldFile, dir: &Path, cfg: &GenConfig, split: Split, index: u64) -> Result<Scenario> {
     let name = format!("{}-{}-{index}", base.name, split.name());
-    let res = base.resolve(dir, &name)?;
+    let res = base.resolve_statics(dir, &name)?;
     let world = World::new(res.bounds, res.obstacles);
     let planner = Planner::new(&world, base.robot.radius);
+    let mut last_err = String::from("no free cells far enough apart");
     for attempt in 0..50u64 {
         let mut rng = Pcg64Mcg::seed_from_u64(splitmix(split.tag() ^ splitmix(index ^ 0xabcd) ^ attempt));
         let Some((start, goals)) = place_targets(&planner, cfg, &mut rng) else { continue };
@@ -189,11 +207,12 @@ pub fn generate_on(base: &WorldFile, dir: &Path, cfg: &GenConfig, split: Split, 
         wf.movers = place_movers(&world, cfg, split, &[], &mut rng);
         wf.info.insert("split".into(), split.name().into());
         wf.info.insert("index".into(), index.to_string());
-        if let Ok(s) = Scenario::build(wf, dir, &name) {
-            return Ok(s);
+        match Scenario::build(wf, dir, &name) {
+            Ok(s) => return Ok(s),
+            Err(e) => last_err = e.to_string(),
         }
     }
-    Err(SimError::Generate(format!("{name}: could not place {} reachable targets", cfg.targets)))
+    Err(SimError::Generate(format!("{name}: could not place {} reachable targets ({last_err})", cfg.targets)))
 }
 
 /// One layout attempt: statics, then targets and units. `None` if placement failed.
@@ -426,7 +445,7 @@ fn clutter_piece<R: Rng>(rng: &mut R, size: f32) -> (Vec<StaticSpec>, f32) {
 /// A start and a target sequence whose legs have shortest paths in the configured range.
 fn place_targets<R: Rng>(planner: &Planner, cfg: &GenConfig, rng: &mut R) -> Option<(Vec2, Vec<Vec2>)> {
     let g = &planner.grid;
-    let min_clear = cfg.robot.radius + 0.5;
+    let min_clear = cfg.robot.radius + cfg.target_clearance;
     let free: Vec<usize> = (0..g.clearance.len()).filter(|&i| g.clearance[i] >= min_clear).collect();
     if free.is_empty() {
         return None;

@@ -1,0 +1,447 @@
+//! The learner on Zenoh.
+//!
+//! - a sampler task keeps `inflight` sample queries outstanding, so that updates never
+//!   wait on the network while the replay server has data;
+//! - the update loop runs on its own thread and reads batches from a channel: the
+//!   learning code never touches Zenoh;
+//! - every `publish_every` updates the weights go out on `navrl/<run>/weights`, and a
+//!   queryable on the same key answers late joiners with the newest version;
+//! - evaluation on the held-out split every `eval_every_env_steps` (counted from the
+//!   replay server's inserts), checkpoints every `checkpoint_every` updates and on stop.
+
+use crate::core::{bundle_to_weights, LearnerCore};
+use crate::eval::evaluate_policy;
+use anyhow::Context;
+use navrl_policy::{Arch, Bundle};
+use navrl_proto::{decode, encode, Dims, Keys, LearnerStats, SampleBatch, SampleRequest, Stats, TableKind};
+use navrl_sim::{EnvConfig, Scenario, Summary};
+use serde::{Deserialize, Serialize};
+use std::future::Future;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+use zenoh::handlers::{FifoChannel, RingChannel};
+use zenoh::qos::CongestionControl;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Updates between weight broadcasts (K).
+    pub publish_every: u64,
+    /// Sample queries kept in flight.
+    pub inflight: usize,
+    /// Query timeout (ms).
+    pub query_timeout_ms: u64,
+    /// Evaluate every this many environment steps (N episodes' worth).
+    pub eval_every_env_steps: u64,
+    /// Held-out test scenarios per evaluation (12 legs each).
+    pub eval_scenarios: usize,
+    /// Checkpoint every this many updates (M); also on stop.
+    pub checkpoint_every: u64,
+    /// Stop after this many updates (0: until told to stop).
+    pub max_updates: u64,
+    /// Lockstep: updates per round (one round per weights version); 0 = free running.
+    pub lockstep_updates: u64,
+    /// Lockstep: transitions expected per round (workers x envs x steps).
+    pub lockstep_transitions: u64,
+    pub stats_interval_ms: u64,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        LearnerConfig {
+            publish_every: 50,
+            inflight: 4,
+            query_timeout_ms: 10_000,
+            eval_every_env_steps: 500_000,
+            eval_scenarios: 20,
+            checkpoint_every: 20_000,
+            max_updates: 0,
+            lockstep_updates: 0,
+            lockstep_transitions: 0,
+            stats_interval_ms: 1_000,
+        }
+    }
+}
+
+/// One evaluation's row of `eval.csv`.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalRow {
+    /// `val` (model selection) or `test` (held out, reported only).
+    pub split: String,
+    pub env_steps: u64,
+    pub updates: u64,
+    pub version: u64,
+    pub wall_s: f64,
+    pub summary: Summary,
+}
+
+/// State shared with whoever embeds the learner (the command line's progress bar).
+#[derive(Default)]
+pub struct LearnerShared {
+    pub updates: AtomicU64,
+    pub version: AtomicU64,
+    pub env_steps: AtomicU64,
+    pub staleness_milli: AtomicU64,
+    pub last_eval: Mutex<Option<EvalRow>>,
+    /// The policy that did best on the validation split so far (the paper freezes the
+    /// weights once validation is stable; navrl keeps the best and reports it).
+    pub best: Mutex<Option<BestPolicy>>,
+    pub stop: AtomicBool,
+}
+
+#[derive(Clone, Debug)]
+pub struct BestPolicy {
+    pub val: Summary,
+    pub version: u64,
+    pub updates: u64,
+    pub env_steps: u64,
+    pub bundle: Bundle,
+}
+
+impl BestPolicy {
+    fn beats(&self, s: &Summary) -> bool {
+        (s.success_rate, s.episode_return.mean) > (self.val.success_rate, self.val.episode_return.mean)
+    }
+}
+
+pub struct LearnerIo {
+    /// Where checkpoints and metrics go.
+    pub run_dir: PathBuf,
+    /// Held-out test split: evaluated for the learning curve, never used to choose.
+    pub test_scenarios: Vec<Arc<Scenario>>,
+    /// Validation split (training distribution, unseen layouts): chooses the best policy.
+    pub val_scenarios: Vec<Arc<Scenario>>,
+    pub env: EnvConfig,
+    pub shared: Arc<LearnerShared>,
+}
+
+const CSV_HEADER: &str = "split,env_steps,updates,version,wall_s,success_rate,collision_rate,unit_collision_rate,timeout_rate,spl,path_length,path_cost,jitter,turning,pauses,min_clearance,return\n";
+
+fn csv_row(r: &EvalRow) -> String {
+    let s = &r.summary;
+    format!(
+        "{},{},{},{},{:.1},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.3},{:.3},{:.3},{:.3}\n",
+        r.split, r.env_steps, r.updates, r.version, r.wall_s, s.success_rate, s.collision_rate, s.unit_collision_rate, s.timeout_rate, s.spl.mean, s.path_length.mean, s.path_cost.mean, s.jitter.mean, s.turning.mean, s.pauses.mean, s.min_clearance.mean, s.episode_return.mean
+    )
+}
+
+/// Writes `bytes` to `path` atomically (temp file, sync, rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)
+}
+
+pub fn latest_checkpoint(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join("latest.safetensors")
+}
+
+/// Runs the learner until `shutdown`, `max_updates`, or an unrecoverable error.
+#[allow(clippy::too_many_arguments)]
+pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerCore, keys: Keys, id: String, io: LearnerIo, shutdown: impl Future<Output = ()>) -> anyhow::Result<LearnerCore> {
+    let arch = core.arch.clone();
+    let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
+    let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    std::fs::create_dir_all(io.run_dir.join("checkpoints")).with_context(|| format!("creating {}", io.run_dir.display()))?;
+    let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).await.map_err(z)?;
+    let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
+    let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
+    let replay_stats = session.declare_subscriber(format!("navrl/{}/stats/replay/*", keys.run())).with(RingChannel::new(4)).await.map_err(z)?;
+    let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
+
+    // The first weights (or the resumed ones) go out before any update.
+    let first = core.publish();
+    let mut latest: Vec<u8> = encode(&bundle_to_weights(keys.run(), &first));
+    let _ = weights_pub.put(latest.clone()).await;
+    io.shared.version.store(core.version, Ordering::Relaxed);
+
+    let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampleBatch>(cfg.inflight.max(1) * 2);
+    let (weights_tx, mut weights_rx) = mpsc::channel::<(Bundle, Option<LearnerStats>)>(4);
+    let env_steps = Arc::new(AtomicU64::new(0));
+    let round = Arc::new(AtomicU64::new(core.version));
+    let t0 = Instant::now();
+
+    // What each sample query asks for follows the algorithm's own batch size.
+    let request = match &core.algo {
+        crate::core::Algo::Ddpg(d) => (d.cfg.batch as u32, TableKind::Uniform),
+        crate::core::Algo::Ppo(p) => (p.cfg.rollout as u32, TableKind::Fifo),
+    };
+    // The update loop: batches in, weights out, no networking.
+    let upd_cfg = cfg.clone();
+    let upd_env = env_steps.clone();
+    let upd_round = round.clone();
+    let shared = io.shared.clone();
+    let updater = std::thread::Builder::new().name("learner-update".into()).spawn(move || -> anyhow::Result<LearnerCore> {
+        update_loop(&mut core, &upd_cfg, &io, batch_rx, &weights_tx, &upd_env, &upd_round, t0)?;
+        let _ = &shared;
+        Ok(core)
+    })?;
+
+    let sampler_stop = Arc::new(AtomicBool::new(false));
+    let sampler = tokio::spawn(sampler_loop(session.clone(), keys.clone(), cfg.clone(), dims, request, batch_tx, round.clone(), sampler_stop.clone()));
+
+    let mut stats_tick = tokio::time::interval(Duration::from_millis(cfg.stats_interval_ms.max(50)));
+    let mut last = LearnerStats::default();
+    tokio::pin!(shutdown);
+    let mut stopping = false;
+    loop {
+        tokio::select! {
+            _ = &mut shutdown, if !stopping => {
+                stopping = true;
+                io_stop(&sampler_stop);
+            }
+            w = weights_rx.recv() => {
+                let Some((bundle, st)) = w else { break };
+                latest = encode(&bundle_to_weights(keys.run(), &bundle));
+                if let Err(e) = weights_pub.put(latest.clone()).await {
+                    tracing::warn!("learner: weights publish failed: {e}");
+                }
+                if let Some(st) = st {
+                    last = st;
+                }
+            }
+            q = weights_q.recv_async() => {
+                if let Ok(q) = q {
+                    let ke = q.key_expr().clone();
+                    let _ = q.reply(ke, latest.clone()).await;
+                }
+            }
+            r = replay_stats.recv_async() => {
+                if let Ok(s) = r {
+                    if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
+                        env_steps.fetch_max(st.inserted, Ordering::Relaxed);
+                    }
+                }
+            }
+            _ = stats_tick.tick() => {
+                let _ = stats_pub.put(encode(&Stats::Learner(last.clone()))).await;
+            }
+        }
+    }
+    io_stop(&sampler_stop);
+    let _ = sampler.await;
+    let core = updater.join().map_err(|_| anyhow::anyhow!("learner update thread panicked"))??;
+    Ok(core)
+}
+
+fn io_stop(flag: &AtomicBool) {
+    flag.store(true, Ordering::Relaxed);
+}
+
+/// Keeps sample queries in flight and forwards the batches to the update loop.
+#[allow(clippy::too_many_arguments)]
+async fn sampler_loop(
+    session: zenoh::Session,
+    keys: Keys,
+    cfg: LearnerConfig,
+    dims: Dims,
+    (batch, table): (u32, TableKind),
+    out: std::sync::mpsc::SyncSender<SampleBatch>,
+    round: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+) {
+    let timeout = Duration::from_millis(cfg.query_timeout_ms);
+    let lockstep = cfg.lockstep_updates > 0;
+    let mut inflight = tokio::task::JoinSet::new();
+    let mut next_index: u64 = 0;
+    let mut warned = 0u64;
+    // Lockstep: requests carry seeds and an insert count, and results are forwarded
+    // in request order, so the learner sees the same batches whatever the timing.
+    let mut ordered: std::collections::BTreeMap<u64, SampleBatch> = Default::default();
+    let mut next_out: u64 = 0;
+    let mut retry: std::collections::VecDeque<u64> = Default::default();
+    let seed_base = 0x5eed_u64;
+    while !stop.load(Ordering::Relaxed) {
+        while inflight.len() < cfg.inflight.max(1) && (!retry.is_empty() || !lockstep || next_index < (round.load(Ordering::Relaxed)) * cfg.lockstep_updates) {
+            let idx = match retry.pop_front() {
+                Some(i) => i,
+                None => {
+                    next_index += 1;
+                    next_index - 1
+                }
+            };
+            let req = if lockstep {
+                let r = idx / cfg.lockstep_updates.max(1) + 1;
+                SampleRequest { batch, table, seed: Some(navrl_sim::scenario::generator::splitmix(seed_base ^ idx)), wait_for_inserted: r * cfg.lockstep_transitions }
+            } else {
+                SampleRequest { batch, table, seed: None, wait_for_inserted: 0 }
+            };
+            let s = session.clone();
+            let key = keys.sample();
+            inflight.spawn(async move {
+                let res = async {
+                    let replies = s.get(&key).payload(encode(&req)).timeout(timeout).await.map_err(|e| format!("query: {e}"))?;
+                    match replies.recv_async().await {
+                        Ok(r) => match r.into_result() {
+                            Ok(sample) => decode::<SampleBatch>(&sample.payload().to_bytes(), &dims).map_err(|e| format!("refused sample batch: {e}")),
+                            Err(e) => Err(format!("replay: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
+                        },
+                        Err(_) => Err("no reply (replay server not reachable yet)".to_string()),
+                    }
+                }
+                .await;
+                (idx, res)
+            });
+        }
+        let Some(done) = (tokio::select! {
+            d = inflight.join_next() => d,
+            _ = tokio::time::sleep(Duration::from_millis(50)) => None,
+        }) else { continue };
+        let Ok((idx, res)) = done else { continue };
+        match res {
+            Ok(b) => {
+                if lockstep {
+                    ordered.insert(idx, b);
+                    while let Some(b) = ordered.remove(&next_out) {
+                        if out.send(b).is_err() {
+                            return;
+                        }
+                        next_out += 1;
+                    }
+                } else if out.send(b).is_err() {
+                    return;
+                }
+            }
+            Err(e) => {
+                warned += 1;
+                if warned.is_power_of_two() {
+                    tracing::info!("learner: sample {idx}: {e} ({warned} so far); retrying");
+                }
+                if lockstep {
+                    // Ask again for the same index: its batch is fixed by its seed.
+                    retry.push_back(idx);
+                }
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn update_loop(
+    core: &mut LearnerCore,
+    cfg: &LearnerConfig,
+    io: &LearnerIo,
+    batches: std::sync::mpsc::Receiver<SampleBatch>,
+    weights: &mpsc::Sender<(Bundle, Option<LearnerStats>)>,
+    env_steps: &AtomicU64,
+    round: &AtomicU64,
+    t0: Instant,
+) -> anyhow::Result<()> {
+    let eval_csv = io.run_dir.join("eval.csv");
+    if !eval_csv.exists() {
+        std::fs::write(&eval_csv, CSV_HEADER).with_context(|| format!("writing {}", eval_csv.display()))?;
+    }
+    // Training statistics every 1000 updates (means over the last 1000).
+    let train_csv = io.run_dir.join("train.csv");
+    if !train_csv.exists() {
+        std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness\n").with_context(|| format!("writing {}", train_csv.display()))?;
+    }
+    let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
+    let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1) + 1) * cfg.eval_every_env_steps.max(1);
+    let mut window = (Instant::now(), core.updates);
+    let mut ups = 0.0f32;
+    let mut staleness = 0.0f64;
+    let lockstep = cfg.lockstep_updates > 0;
+    loop {
+        if io.shared.stop.load(Ordering::Relaxed) && !lockstep {
+            break;
+        }
+        let b = match batches.recv_timeout(Duration::from_millis(200)) {
+            Ok(b) => b,
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
+                if io.shared.stop.load(Ordering::Relaxed) {
+                    break;
+                }
+                continue;
+            }
+            Err(_) => break,
+        };
+        let n = b.policy_version.len().max(1) as f64;
+        staleness = 0.99 * staleness + 0.01 * (b.policy_version.iter().map(|v| core.version.saturating_sub(*v) as f64).sum::<f64>() / n);
+        let st = core.train(b);
+        acc = (acc.0 + st.critic_loss as f64, acc.1 + st.actor_loss as f64, acc.2 + st.q_mean as f64, acc.3 + 1);
+        if core.updates % 1000 == 0 {
+            let n = acc.3.max(1) as f64;
+            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
+            std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
+            acc = (0.0, 0.0, 0.0, 0);
+        }
+        io.shared.updates.store(core.updates, Ordering::Relaxed);
+        io.shared.staleness_milli.store((staleness * 1000.0) as u64, Ordering::Relaxed);
+        io.shared.env_steps.store(env_steps.load(Ordering::Relaxed), Ordering::Relaxed);
+        let publish_now = if lockstep { core.updates % cfg.lockstep_updates == 0 } else { core.updates % cfg.publish_every.max(1) == 0 };
+        if publish_now {
+            if window.0.elapsed() > Duration::from_secs(2) {
+                ups = ((core.updates - window.1) as f64 / window.0.elapsed().as_secs_f64()) as f32;
+                window = (Instant::now(), core.updates);
+            }
+            let bundle = core.publish();
+            io.shared.version.store(core.version, Ordering::Relaxed);
+            let eval = io.shared.last_eval.lock().unwrap().as_ref().map(|r| (r.summary.success_rate, r.env_steps)).unwrap_or((0.0, 0));
+            let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1 };
+            if weights.blocking_send((bundle, Some(ls))).is_err() {
+                break;
+            }
+            round.store(core.version, Ordering::Relaxed);
+        }
+        if core.updates % cfg.checkpoint_every.max(1) == 0 {
+            save_checkpoint(core, &io.run_dir)?;
+        }
+        let steps = env_steps.load(Ordering::Relaxed);
+        if cfg.eval_every_env_steps > 0 && steps >= next_eval && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
+            next_eval = (steps / cfg.eval_every_env_steps + 1) * cfg.eval_every_env_steps;
+            let policy = core.policy().context("exporting the policy for evaluation")?;
+            for (split, scenarios) in [("val", &io.val_scenarios), ("test", &io.test_scenarios)] {
+                if scenarios.is_empty() {
+                    continue;
+                }
+                let eps = evaluate_policy(policy.clone(), scenarios, &io.env);
+                let row = EvalRow { split: split.into(), env_steps: steps, updates: core.updates, version: core.version, wall_s: t0.elapsed().as_secs_f64(), summary: Summary::of(&eps) };
+                std::fs::OpenOptions::new().append(true).open(&eval_csv).and_then(|mut f| f.write_all(csv_row(&row).as_bytes())).with_context(|| format!("appending {}", eval_csv.display()))?;
+                tracing::info!("{split} at {} env steps: success {:.1}% collision {:.1}% timeout {:.1}%", steps, 100.0 * row.summary.success_rate, 100.0 * row.summary.collision_rate, 100.0 * row.summary.timeout_rate);
+                if split == "val" {
+                    let mut best = io.shared.best.lock().unwrap();
+                    if best.as_ref().is_none_or(|b| b.beats(&row.summary)) {
+                        let bundle = core.policy_bundle();
+                        write_atomic(&io.run_dir.join("checkpoints").join("best_policy.safetensors"), &bundle.to_safetensors())?;
+                        *best = Some(BestPolicy { val: row.summary.clone(), version: core.version, updates: core.updates, env_steps: steps, bundle });
+                    }
+                } else {
+                    *io.shared.last_eval.lock().unwrap() = Some(row);
+                }
+            }
+        }
+        if cfg.max_updates > 0 && core.updates >= cfg.max_updates {
+            break;
+        }
+    }
+    save_checkpoint(core, &io.run_dir)?;
+    Ok(())
+}
+
+/// Writes `checkpoints/ckpt-<updates>.safetensors` and `latest.safetensors`.
+pub fn save_checkpoint(core: &LearnerCore, run_dir: &Path) -> anyhow::Result<PathBuf> {
+    let dir = run_dir.join("checkpoints");
+    std::fs::create_dir_all(&dir)?;
+    let bytes = core.checkpoint(&[]).to_safetensors();
+    let latest = latest_checkpoint(run_dir);
+    write_atomic(&latest, &bytes).with_context(|| format!("writing {}", latest.display()))?;
+    Ok(latest)
+}
+
+/// Loads a learner from `run_dir`'s latest checkpoint.
+pub fn resume(run_dir: &Path, arch: &Arch) -> anyhow::Result<LearnerCore> {
+    let p = latest_checkpoint(run_dir);
+    let bytes = std::fs::read(&p).with_context(|| format!("reading checkpoint {}", p.display()))?;
+    let b = Bundle::from_safetensors(&bytes).with_context(|| format!("checkpoint {}", p.display()))?;
+    LearnerCore::restore(&b, arch).with_context(|| format!("restoring from {}", p.display()))
+}

@@ -1,0 +1,245 @@
+//! The one codec. A payload is an 8-byte header, then a bincode 2 body:
+//!
+//! | bytes | field |
+//! |---|---|
+//! | 0..4 | magic `NVRL` |
+//! | 4..6 | schema version, little-endian u16 |
+//! | 6 | message kind |
+//! | 7 | reserved (0) |
+//!
+//! Decoding checks, in order: size limit of the kind, header, kind, the bincode body
+//! (with the same byte limit, so a hostile length prefix cannot allocate), no
+//! trailing bytes, then the message's own validation (finite floats, the run's
+//! dimensions, consistent lengths). bincode is pinned to 2.0.x and used only here.
+
+use crate::error::ProtoError;
+use bincode::{Decode, Encode};
+
+pub const MAGIC: [u8; 4] = *b"NVRL";
+pub const SCHEMA_VERSION: u16 = 1;
+pub const HEADER: usize = 8;
+
+/// Largest body bincode will accept for any kind (the per-kind limits are lower).
+const BODY_LIMIT: usize = 256 << 20;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Kind {
+    Transitions = 1,
+    SampleRequest = 2,
+    SampleBatch = 3,
+    Weights = 4,
+    Stats = 5,
+    SensorFrame = 6,
+    Command = 7,
+}
+
+impl Kind {
+    pub fn from_u8(b: u8) -> Option<Kind> {
+        Some(match b {
+            1 => Kind::Transitions,
+            2 => Kind::SampleRequest,
+            3 => Kind::SampleBatch,
+            4 => Kind::Weights,
+            5 => Kind::Stats,
+            6 => Kind::SensorFrame,
+            7 => Kind::Command,
+            _ => return None,
+        })
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Transitions => "transitions",
+            Kind::SampleRequest => "sample request",
+            Kind::SampleBatch => "sample batch",
+            Kind::Weights => "weights",
+            Kind::Stats => "stats",
+            Kind::SensorFrame => "sensor frame",
+            Kind::Command => "command",
+        }
+    }
+
+    /// Largest payload accepted for the kind.
+    pub fn limit(self) -> usize {
+        match self {
+            Kind::Transitions => 32 << 20,
+            Kind::SampleRequest => 4 << 10,
+            Kind::SampleBatch => 64 << 20,
+            Kind::Weights => 128 << 20,
+            Kind::Stats => 1 << 20,
+            Kind::SensorFrame => 1 << 20,
+            Kind::Command => 4 << 10,
+        }
+    }
+}
+
+/// The run's dimensions, which every message must match.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    pub obs_dim: usize,
+    pub act_dim: usize,
+}
+
+/// A message type with its kind and validation.
+pub trait Message: Encode + Decode<()> {
+    const KIND: Kind;
+    fn validate(&self, dims: &Dims) -> Result<(), ProtoError>;
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<BODY_LIMIT>()
+}
+
+/// Header + body.
+pub fn encode<M: Message>(m: &M) -> Vec<u8> {
+    let mut out = Vec::with_capacity(256);
+    out.extend_from_slice(&MAGIC);
+    out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
+    out.push(M::KIND as u8);
+    out.push(0);
+    bincode::encode_into_std_write(m, &mut out, config()).expect("encoding into a Vec cannot fail");
+    out
+}
+
+/// The kind in a payload's header (after checking magic and version).
+pub fn peek_kind(bytes: &[u8]) -> Result<Kind, ProtoError> {
+    if bytes.len() < HEADER {
+        return Err(ProtoError::TooShort(bytes.len()));
+    }
+    let magic = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    if magic != MAGIC {
+        return Err(ProtoError::BadMagic(magic));
+    }
+    let v = u16::from_le_bytes([bytes[4], bytes[5]]);
+    if v != SCHEMA_VERSION {
+        return Err(ProtoError::Version { got: v, want: SCHEMA_VERSION });
+    }
+    Kind::from_u8(bytes[6]).ok_or(ProtoError::UnknownKind(bytes[6]))
+}
+
+/// Decodes and validates a message of type `M`.
+pub fn decode<M: Message>(bytes: &[u8], dims: &Dims) -> Result<M, ProtoError> {
+    let want = M::KIND;
+    if bytes.len() > want.limit() {
+        return Err(ProtoError::TooLarge { kind: want.name(), len: bytes.len(), limit: want.limit() });
+    }
+    let got = peek_kind(bytes)?;
+    if got != want {
+        return Err(ProtoError::WrongKind { want: want.name(), got: got.name() });
+    }
+    let (m, used): (M, usize) = bincode::decode_from_slice(&bytes[HEADER..], config()).map_err(|e| ProtoError::Body { kind: want.name(), reason: e.to_string() })?;
+    let trailing = bytes.len() - HEADER - used;
+    if trailing != 0 {
+        return Err(ProtoError::Trailing { kind: want.name(), trailing });
+    }
+    m.validate(dims)?;
+    Ok(m)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::*;
+    use crate::F32s;
+    use proptest::prelude::*;
+
+    const D: Dims = Dims { obs_dim: 4, act_dim: 2 };
+
+    fn batch(n: usize, base: u64) -> TransitionBatch {
+        let f = |k: usize, s: f32| F32s((0..k).map(|i| i as f32 * s).collect());
+        TransitionBatch {
+            worker: "w-1".into(),
+            epoch: 3,
+            obs_dim: 4,
+            act_dim: 2,
+            seq: (base..base + n as u64).collect(),
+            policy_version: vec![7; n],
+            env_slot: (0..n as u32).collect(),
+            step: vec![1; n],
+            obs: f(4 * n, 0.5),
+            next_obs: f(4 * n, 0.25),
+            action: f(2 * n, 0.1),
+            prev_action: f(2 * n, -0.1),
+            reward: f(n, 1.0),
+            done: vec![0; n],
+            truncated: vec![0; n],
+            logp: F32s::default(),
+        }
+    }
+
+    #[test]
+    fn round_trip_and_checks() {
+        let b = batch(5, 10);
+        let bytes = encode(&b);
+        assert_eq!(&bytes[..4], b"NVRL");
+        assert_eq!(decode::<TransitionBatch>(&bytes, &D).unwrap(), b);
+        assert!(matches!(decode::<Weights>(&bytes, &D), Err(ProtoError::WrongKind { .. })));
+        assert!(matches!(decode::<TransitionBatch>(&bytes, &Dims { obs_dim: 5, act_dim: 2 }), Err(ProtoError::Dims { .. })));
+        let mut nan = b.clone();
+        nan.reward.0[2] = f32::NAN;
+        assert_eq!(decode::<TransitionBatch>(&encode(&nan), &D), Err(ProtoError::NonFinite { field: "reward", index: 2 }));
+        let mut short = b.clone();
+        short.obs.0.pop();
+        assert!(matches!(decode::<TransitionBatch>(&encode(&short), &D), Err(ProtoError::Length { field: "obs", .. })));
+        let mut bad = bytes.clone();
+        bad[4] = 9;
+        assert!(matches!(decode::<TransitionBatch>(&bad, &D), Err(ProtoError::Version { .. })));
+        let mut trailing = bytes.clone();
+        trailing.push(0);
+        assert!(matches!(decode::<TransitionBatch>(&trailing, &D), Err(ProtoError::Trailing { .. })));
+        let mut w = b.clone();
+        w.worker = "a/b".into();
+        assert!(matches!(decode::<TransitionBatch>(&encode(&w), &D), Err(ProtoError::Invalid { field: "worker", .. })));
+    }
+
+    #[test]
+    fn hostile_length_prefix_does_not_allocate() {
+        // A float array claiming 2^60 elements must fail on the limit, not on OOM.
+        let mut bytes = encode(&batch(0, 0));
+        let body = HEADER + 8 + 3 + 8 + 4 + 4; // worker string, epoch, dims
+        let at = body + 8 * 4; // skip seq, policy_version, env_slot, step lengths
+        bytes.truncate(at);
+        bytes.extend_from_slice(&(1u64 << 60).to_le_bytes());
+        assert!(matches!(decode::<TransitionBatch>(&bytes, &D), Err(ProtoError::Body { .. })));
+    }
+
+    proptest! {
+        #[test]
+        fn random_bytes_never_panic(data in proptest::collection::vec(any::<u8>(), 0..2048)) {
+            let _ = decode::<TransitionBatch>(&data, &D);
+            let _ = decode::<Weights>(&data, &D);
+            let _ = decode::<SampleBatch>(&data, &D);
+            let _ = decode::<SampleRequest>(&data, &D);
+            let _ = decode::<SensorFrame>(&data, &D);
+        }
+
+        #[test]
+        fn header_plus_random_body_never_panics(kind in 1u8..8, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
+            let mut data = b"NVRL\x01\x00".to_vec();
+            data.push(kind);
+            data.push(0);
+            data.extend(body);
+            let _ = decode::<TransitionBatch>(&data, &D);
+            let _ = decode::<Weights>(&data, &D);
+            let _ = decode::<SampleBatch>(&data, &D);
+            let _ = decode::<Stats>(&data, &D);
+        }
+
+        #[test]
+        fn truncations_are_refused(n in 0usize..20, cut in 0usize..10_000) {
+            let bytes = encode(&batch(n, 1));
+            let cut = cut % bytes.len();
+            prop_assert!(decode::<TransitionBatch>(&bytes[..cut], &D).is_err());
+        }
+
+        #[test]
+        fn round_trips(n in 0usize..40, base in 0u64..1_000_000, version in any::<u64>()) {
+            let mut b = batch(n, base);
+            b.policy_version = vec![version; n];
+            prop_assert_eq!(decode::<TransitionBatch>(&encode(&b), &D).unwrap(), b);
+            let w = Weights { run: "r".into(), version, meta: vec![("k".into(), "v".into())], tensors: vec![NamedTensor { name: "t".into(), shape: vec![2, 3], data: F32s(vec![1.0; 6]) }] };
+            prop_assert_eq!(decode::<Weights>(&encode(&w), &D).unwrap(), w);
+        }
+    }
+}

@@ -1,0 +1,383 @@
+//! Message types. Arrays of per-transition values are structures of arrays: one
+//! vector per field, transitions in the same order in each.
+
+use crate::codec::{Dims, Kind, Message};
+use crate::error::ProtoError;
+use crate::floats::F32s;
+use bincode::{Decode, Encode};
+
+fn finite(field: &'static str, v: &F32s) -> Result<(), ProtoError> {
+    match v.first_non_finite() {
+        Some(index) => Err(ProtoError::NonFinite { field, index }),
+        None => Ok(()),
+    }
+}
+
+fn len(field: &'static str, got: usize, want: usize) -> Result<(), ProtoError> {
+    if got == want { Ok(()) } else { Err(ProtoError::Length { field, got, want }) }
+}
+
+/// Ids that become key-expression chunks: no separators or wildcards.
+pub fn check_id(field: &'static str, id: &str) -> Result<(), ProtoError> {
+    if id.is_empty() || id.len() > 128 {
+        return Err(ProtoError::Invalid { field, reason: format!("must be 1..=128 characters, got {}", id.len()) });
+    }
+    if let Some(c) = id.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+        return Err(ProtoError::Invalid { field, reason: format!("character {c:?} not allowed (letters, digits, - _ .)") });
+    }
+    Ok(())
+}
+
+/// Transitions from one worker, in sequence order. States are raw stacked states
+/// z = [s_t, s_{t-1}] (eq. 1 and 3); normalisation belongs to the model.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct TransitionBatch {
+    /// Worker id (key-expression safe).
+    pub worker: String,
+    /// Incremented every time the worker process starts: with `seq`, the origin.
+    pub epoch: u64,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    /// Sequence number of each transition within (worker, epoch), strictly increasing.
+    pub seq: Vec<u64>,
+    /// Version of the weights that chose each action.
+    pub policy_version: Vec<u64>,
+    /// Environment slot and step within its episode (PPO rebuilds trajectories from these).
+    pub env_slot: Vec<u32>,
+    pub step: Vec<u32>,
+    pub obs: F32s,
+    pub next_obs: F32s,
+    pub action: F32s,
+    pub prev_action: F32s,
+    pub reward: F32s,
+    /// 1 for terminal transitions (collision, arrival).
+    pub done: Vec<u8>,
+    /// 1 where the time limit cut the episode.
+    pub truncated: Vec<u8>,
+    /// Behaviour log-probabilities (PPO); empty otherwise.
+    pub logp: F32s,
+}
+
+impl TransitionBatch {
+    pub fn len(&self) -> usize {
+        self.seq.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.seq.is_empty()
+    }
+}
+
+impl Message for TransitionBatch {
+    const KIND: Kind = Kind::Transitions;
+    fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
+        check_id("worker", &self.worker)?;
+        let n = self.seq.len();
+        if self.obs_dim as usize != d.obs_dim {
+            return Err(ProtoError::Dims { field: "obs_dim", got: self.obs_dim as usize, want: d.obs_dim });
+        }
+        if self.act_dim as usize != d.act_dim {
+            return Err(ProtoError::Dims { field: "act_dim", got: self.act_dim as usize, want: d.act_dim });
+        }
+        let (o, a) = (d.obs_dim, d.act_dim);
+        len("policy_version", self.policy_version.len(), n)?;
+        len("env_slot", self.env_slot.len(), n)?;
+        len("step", self.step.len(), n)?;
+        len("obs", self.obs.len(), n * o)?;
+        len("next_obs", self.next_obs.len(), n * o)?;
+        len("action", self.action.len(), n * a)?;
+        len("prev_action", self.prev_action.len(), n * a)?;
+        len("reward", self.reward.len(), n)?;
+        len("done", self.done.len(), n)?;
+        len("truncated", self.truncated.len(), n)?;
+        if !self.logp.is_empty() {
+            len("logp", self.logp.len(), n)?;
+        }
+        for (f, v) in [("obs", &self.obs), ("next_obs", &self.next_obs), ("action", &self.action), ("prev_action", &self.prev_action), ("reward", &self.reward), ("logp", &self.logp)] {
+            finite(f, v)?;
+        }
+        if let Some(i) = self.seq.windows(2).position(|w| w[1] <= w[0]) {
+            return Err(ProtoError::Invalid { field: "seq", reason: format!("not strictly increasing at index {}", i + 1) });
+        }
+        if self.done.iter().chain(&self.truncated).any(|b| *b > 1) {
+            return Err(ProtoError::Invalid { field: "done", reason: "flags must be 0 or 1".into() });
+        }
+        Ok(())
+    }
+}
+
+/// Which table a sample comes from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Encode, Decode)]
+pub enum TableKind {
+    /// Uniform sampling with replacement (DDPG).
+    #[default]
+    Uniform,
+    /// First in, first out, each item handed out once (PPO).
+    Fifo,
+}
+
+/// A learner's query to the replay server.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct SampleRequest {
+    /// Transitions wanted (256 by default).
+    pub batch: u32,
+    pub table: TableKind,
+    /// Sampling seed: replies depend only on it and the table, not on arrival order
+    /// (lockstep runs rely on this). Random when absent.
+    pub seed: Option<u64>,
+    /// Answer only once this many transitions have been inserted in total (lockstep).
+    pub wait_for_inserted: u64,
+}
+
+impl Message for SampleRequest {
+    const KIND: Kind = Kind::SampleRequest;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        if self.batch == 0 || self.batch > 65_536 {
+            return Err(ProtoError::Invalid { field: "batch", reason: format!("must be in 1..=65536, got {}", self.batch) });
+        }
+        Ok(())
+    }
+}
+
+/// Sampled transitions (structure of arrays).
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct SampleBatch {
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    /// Table size and lifetime inserts when sampled.
+    pub table_size: u64,
+    pub inserted: u64,
+    pub obs: F32s,
+    pub next_obs: F32s,
+    pub action: F32s,
+    pub prev_action: F32s,
+    pub reward: F32s,
+    pub done: Vec<u8>,
+    pub truncated: Vec<u8>,
+    pub logp: F32s,
+    pub policy_version: Vec<u64>,
+    /// Trajectory keys: one id per (worker, epoch, env slot), and seq within it.
+    pub stream: Vec<u64>,
+    pub step: Vec<u32>,
+}
+
+impl SampleBatch {
+    pub fn len(&self) -> usize {
+        self.reward.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.reward.is_empty()
+    }
+}
+
+impl Message for SampleBatch {
+    const KIND: Kind = Kind::SampleBatch;
+    fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
+        if self.obs_dim as usize != d.obs_dim {
+            return Err(ProtoError::Dims { field: "obs_dim", got: self.obs_dim as usize, want: d.obs_dim });
+        }
+        if self.act_dim as usize != d.act_dim {
+            return Err(ProtoError::Dims { field: "act_dim", got: self.act_dim as usize, want: d.act_dim });
+        }
+        let n = self.reward.len();
+        let (o, a) = (d.obs_dim, d.act_dim);
+        len("obs", self.obs.len(), n * o)?;
+        len("next_obs", self.next_obs.len(), n * o)?;
+        len("action", self.action.len(), n * a)?;
+        len("prev_action", self.prev_action.len(), n * a)?;
+        len("done", self.done.len(), n)?;
+        len("truncated", self.truncated.len(), n)?;
+        len("policy_version", self.policy_version.len(), n)?;
+        len("stream", self.stream.len(), n)?;
+        len("step", self.step.len(), n)?;
+        if !self.logp.is_empty() {
+            len("logp", self.logp.len(), n)?;
+        }
+        for (f, v) in [("obs", &self.obs), ("next_obs", &self.next_obs), ("action", &self.action), ("prev_action", &self.prev_action), ("reward", &self.reward), ("logp", &self.logp)] {
+            finite(f, v)?;
+        }
+        Ok(())
+    }
+}
+
+/// One named tensor, row-major.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct NamedTensor {
+    pub name: String,
+    pub shape: Vec<u32>,
+    pub data: F32s,
+}
+
+/// Versioned policy weights: architecture and normaliser in `meta`, the networks in
+/// `tensors`, a SHA-256 checksum in `meta` (checked by the policy crate on import).
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct Weights {
+    pub run: String,
+    /// Strictly increasing within a run; consumers ignore anything not newer.
+    pub version: u64,
+    pub meta: Vec<(String, String)>,
+    pub tensors: Vec<NamedTensor>,
+}
+
+impl Message for Weights {
+    const KIND: Kind = Kind::Weights;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        check_id("run", &self.run)?;
+        if self.tensors.is_empty() {
+            return Err(ProtoError::Invalid { field: "tensors", reason: "no tensors".into() });
+        }
+        for t in &self.tensors {
+            let want: usize = t.shape.iter().map(|d| *d as usize).product();
+            if want != t.data.len() {
+                return Err(ProtoError::Length { field: "tensor data", got: t.data.len(), want });
+            }
+            if let Some(index) = t.data.first_non_finite() {
+                return Err(ProtoError::NonFinite { field: "tensor data", index });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Replay server state, published for flow control and dashboards.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct ReplayStats {
+    pub size: u64,
+    pub capacity: u64,
+    pub inserted: u64,
+    pub sampled: u64,
+    pub batches_served: u64,
+    /// Duplicates skipped (already stored, by origin).
+    pub duplicates: u64,
+    /// Missing sequence numbers seen, over all origins.
+    pub gaps: u64,
+    /// Payloads refused, by reason.
+    pub rejected: Vec<(String, u64)>,
+    /// Batches waiting for the rate limiter.
+    pub pending: u64,
+    /// Whether the limiter currently accepts inserts (workers hold back when false).
+    pub accepting: bool,
+    /// Per (worker, epoch) origin: the workers' acknowledgement and exact accounting.
+    pub origins: Vec<OriginStats>,
+}
+
+/// Bookkeeping of one origin at the replay server.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct OriginStats {
+    pub worker: String,
+    pub epoch: u64,
+    /// Every seq below this is stored (the worker may forget them).
+    pub watermark: u64,
+    pub inserted: u64,
+    pub duplicates: u64,
+    pub gaps: u64,
+}
+
+/// Learner progress.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct LearnerStats {
+    pub updates: u64,
+    pub version: u64,
+    pub updates_per_s: f32,
+    pub critic_loss: f32,
+    pub actor_loss: f32,
+    pub q_mean: f32,
+    /// Last evaluation on the held-out test split.
+    pub eval_success: f32,
+    pub eval_env_steps: u64,
+}
+
+/// Rollout worker progress.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct WorkerStats {
+    pub worker: String,
+    pub epoch: u64,
+    pub env_steps: u64,
+    pub episodes: u64,
+    /// Sent transitions (first sends, not resends).
+    pub sent: u64,
+    pub resent: u64,
+    /// Transitions waiting for the replay server.
+    pub buffered: u64,
+    pub policy_version: u64,
+    /// Versions behind the newest seen.
+    pub policy_lag: u64,
+    pub success_rate: f32,
+    pub mean_return: f32,
+    pub steps_per_s: f32,
+}
+
+#[derive(Clone, Debug, PartialEq, Encode, Decode)]
+pub enum Stats {
+    Replay(ReplayStats),
+    Learner(LearnerStats),
+    Worker(WorkerStats),
+}
+
+impl Message for Stats {
+    const KIND: Kind = Kind::Stats;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        match self {
+            Stats::Worker(w) => check_id("worker", &w.worker),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// What the robot's sensors give the inference worker (one control period).
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct SensorFrame {
+    /// Sender's monotonic clock (ns), echoed in the command.
+    pub stamp_ns: u64,
+    pub pose: [f32; 3],
+    pub velocity: [f32; 2],
+    pub goal: [f32; 2],
+    pub angle_min: f32,
+    pub angle_increment: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    /// LaserScan ranges (REP 117: +inf no return, -inf too close; NaN errors).
+    pub ranges: F32s,
+    /// Episode boundary: forget the previous state.
+    pub reset: bool,
+}
+
+impl Message for SensorFrame {
+    const KIND: Kind = Kind::SensorFrame;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        for (field, v) in [("pose", &self.pose[..]), ("velocity", &self.velocity[..]), ("goal", &self.goal[..])] {
+            if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+                return Err(ProtoError::NonFinite { field, index });
+            }
+        }
+        if !(self.angle_min.is_finite() && self.angle_increment.is_finite() && self.range_max.is_finite() && self.range_max > 0.0) {
+            return Err(ProtoError::Invalid { field: "scan", reason: "angles and range_max must be finite, range_max > 0".into() });
+        }
+        if self.ranges.is_empty() || self.ranges.len() > 10_000 {
+            return Err(ProtoError::Invalid { field: "ranges", reason: format!("need 1..=10000 beams, got {}", self.ranges.len()) });
+        }
+        Ok(())
+    }
+}
+
+/// The inference worker's velocity command.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct Command {
+    pub stamp_ns: u64,
+    /// Linear and angular velocity to apply (m/s, rad/s).
+    pub v: f32,
+    pub w: f32,
+    pub policy_version: u64,
+    /// True when the watchdog stopped the robot; `reason` says why.
+    pub safe_stop: bool,
+    pub reason: String,
+}
+
+impl Message for Command {
+    const KIND: Kind = Kind::Command;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        if !(self.v.is_finite() && self.w.is_finite()) {
+            return Err(ProtoError::NonFinite { field: "command", index: 0 });
+        }
+        Ok(())
+    }
+}

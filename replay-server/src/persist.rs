@@ -1,0 +1,332 @@
+//! Durability of the replay server: a periodic snapshot plus an append log.
+//!
+//! Files in the data directory:
+//! - `snapshot.bin`: the whole state (table items in order, origin bookkeeping,
+//!   counters), written to `snapshot.bin.tmp`, synced, then renamed over the old one;
+//! - `log-<generation>.bin`: every accepted insert since that snapshot, as framed
+//!   records `[len u32][crc32 u32][transition batch payload]`.
+//!
+//! The log is buffered and written out every flush interval (1 s by default), so a
+//! SIGKILL loses at most that much; a clean shutdown (SIGTERM) flushes everything.
+//! On start the snapshot is checked (magic, version, length, CRC) and the log replayed
+//! record by record; the first bad record ends the replay, is reported, and the rest
+//! of that log is set aside (renamed `.corrupt`), never loaded blindly.
+
+use crate::dedup::Origins;
+use crate::limiter::RateLimiter;
+use crate::table::{Item, Table};
+use std::fs::{self, File, OpenOptions};
+use std::io::{BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+const SNAP_MAGIC: &[u8; 8] = b"NVRLSNAP";
+const SNAP_VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PersistError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: corrupt snapshot: {reason}")]
+    Corrupt { path: String, reason: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + '_ {
+    move |source| PersistError::Io { path: path.display().to_string(), source }
+}
+
+/// Everything a snapshot restores.
+pub struct State {
+    pub table: Table,
+    pub origins: Origins,
+    pub limiter: RateLimiter,
+    pub generation: u64,
+}
+
+/// What `load` found.
+#[derive(Debug, Default)]
+pub struct LoadReport {
+    pub snapshot_items: usize,
+    pub log_records: usize,
+    /// Problems found and skipped (each also logged).
+    pub problems: Vec<String>,
+}
+
+pub struct Persistence {
+    dir: PathBuf,
+    log: Option<BufWriter<File>>,
+    generation: u64,
+}
+
+fn put_u64(out: &mut Vec<u8>, v: u64) {
+    out.extend_from_slice(&v.to_le_bytes());
+}
+
+fn put_f32s(out: &mut Vec<u8>, v: &[f32]) {
+    for x in v {
+        out.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+struct Cursor<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Cursor<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let end = self.at.checked_add(n).filter(|e| *e <= self.b.len()).ok_or_else(|| format!("truncated at byte {}", self.at))?;
+        let s = &self.b[self.at..end];
+        self.at = end;
+        Ok(s)
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap()))
+    }
+    fn f32s(&mut self, n: usize, out: &mut Vec<f32>) -> Result<(), String> {
+        out.clear();
+        out.extend(self.take(n * 4)?.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
+        Ok(())
+    }
+}
+
+impl Persistence {
+    pub fn open(dir: &Path) -> Result<Persistence, PersistError> {
+        fs::create_dir_all(dir).map_err(io(dir))?;
+        Ok(Persistence { dir: dir.to_path_buf(), log: None, generation: 0 })
+    }
+
+    fn snap_path(&self) -> PathBuf {
+        self.dir.join("snapshot.bin")
+    }
+
+    fn log_path(&self, generation: u64) -> PathBuf {
+        self.dir.join(format!("log-{generation}.bin"))
+    }
+
+    /// Serialises the state into a snapshot body.
+    pub fn encode_state(st: &State) -> Vec<u8> {
+        let t = &st.table;
+        let mut body = Vec::with_capacity(t.len() * (8 * t.obs_dim + 64) + 4096);
+        for v in [st.generation, t.obs_dim as u64, t.act_dim as u64, t.capacity as u64, t.is_fifo() as u64, t.inserted, t.sampled, st.limiter.inserts, st.limiter.samples, t.len() as u64] {
+            put_u64(&mut body, v);
+        }
+        for i in 0..t.len() {
+            let it = t.item(i);
+            put_f32s(&mut body, it.obs);
+            put_f32s(&mut body, it.next_obs);
+            put_f32s(&mut body, it.action);
+            put_f32s(&mut body, it.prev_action);
+            put_f32s(&mut body, &[it.reward, it.logp]);
+            body.push(it.done);
+            body.push(it.truncated);
+            put_u64(&mut body, it.version);
+            put_u64(&mut body, it.stream);
+            put_u64(&mut body, it.step as u64);
+        }
+        let origins = serde_json::to_vec(&st.origins).expect("origins serialise");
+        put_u64(&mut body, origins.len() as u64);
+        body.extend_from_slice(&origins);
+        body
+    }
+
+    fn decode_state(body: &[u8], limiter_cfg: &crate::limiter::LimiterConfig) -> Result<State, String> {
+        let mut c = Cursor { b: body, at: 0 };
+        let generation = c.u64()?;
+        let (o, a, cap, fifo) = (c.u64()? as usize, c.u64()? as usize, c.u64()? as usize, c.u64()? != 0);
+        if o == 0 || o > 1 << 16 || a == 0 || a > 64 || cap == 0 || cap > 1 << 28 {
+            return Err(format!("implausible dimensions obs {o} act {a} capacity {cap}"));
+        }
+        let (inserted, sampled, l_ins, l_samp, n) = (c.u64()?, c.u64()?, c.u64()?, c.u64()?, c.u64()? as usize);
+        if n > cap {
+            return Err(format!("{n} items exceed capacity {cap}"));
+        }
+        let mut table = Table::new(o, a, cap, fifo);
+        let (mut ob, mut nb, mut ab, mut pb, mut rb) = (vec![], vec![], vec![], vec![], vec![]);
+        for _ in 0..n {
+            c.f32s(o, &mut ob)?;
+            c.f32s(o, &mut nb)?;
+            c.f32s(a, &mut ab)?;
+            c.f32s(a, &mut pb)?;
+            c.f32s(2, &mut rb)?;
+            let flags = c.take(2)?;
+            let (version, stream, step) = (c.u64()?, c.u64()?, c.u64()? as u32);
+            table.push(&Item { obs: &ob, next_obs: &nb, action: &ab, prev_action: &pb, reward: rb[0], done: flags[0], truncated: flags[1], logp: rb[1], version, stream, step });
+        }
+        table.inserted = inserted;
+        table.sampled = sampled;
+        let olen = c.u64()? as usize;
+        let origins: Origins = serde_json::from_slice(c.take(olen)?).map_err(|e| format!("origin table: {e}"))?;
+        if c.at != body.len() {
+            return Err(format!("{} trailing bytes", body.len() - c.at));
+        }
+        let mut limiter = RateLimiter::new(limiter_cfg.clone());
+        limiter.inserts = l_ins;
+        limiter.samples = l_samp;
+        Ok(State { table, origins, limiter, generation })
+    }
+
+    /// Starts a new log generation (flushing the old one) and returns it: the state
+    /// captured right now, stamped with it, is what the next snapshot holds.
+    pub fn rotate(&mut self) -> Result<u64, PersistError> {
+        self.flush()?;
+        self.log = None;
+        self.generation += 1;
+        Ok(self.generation)
+    }
+
+    /// Writes a snapshot of `generation` atomically, then deletes the logs it covers.
+    /// Runs on its own thread; inserts meanwhile go to the new generation's log.
+    pub fn write_snapshot(dir: &Path, generation: u64, body: &[u8]) -> Result<(), PersistError> {
+        let tmp = dir.join("snapshot.bin.tmp");
+        {
+            let mut f = File::create(&tmp).map_err(io(&tmp))?;
+            let mut head = Vec::with_capacity(24);
+            head.extend_from_slice(SNAP_MAGIC);
+            head.extend_from_slice(&SNAP_VERSION.to_le_bytes());
+            head.extend_from_slice(&(body.len() as u64).to_le_bytes());
+            head.extend_from_slice(&crc32fast::hash(body).to_le_bytes());
+            f.write_all(&head).map_err(io(&tmp))?;
+            f.write_all(body).map_err(io(&tmp))?;
+            f.sync_all().map_err(io(&tmp))?;
+        }
+        let snap = dir.join("snapshot.bin");
+        fs::rename(&tmp, &snap).map_err(io(&snap))?;
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+        for e in fs::read_dir(dir).into_iter().flatten().flatten() {
+            let name = e.file_name();
+            let g: Option<u64> = name.to_str().and_then(|n| n.strip_prefix("log-")?.strip_suffix(".bin")?.parse().ok());
+            if g.is_some_and(|g| g < generation) {
+                let _ = fs::remove_file(e.path());
+            }
+        }
+        Ok(())
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Appends one accepted transition batch (its wire payload) to the log buffer.
+    pub fn append(&mut self, payload: &[u8]) -> Result<(), PersistError> {
+        if self.log.is_none() {
+            let p = self.log_path(self.generation);
+            let f = OpenOptions::new().create(true).append(true).open(&p).map_err(io(&p))?;
+            self.log = Some(BufWriter::with_capacity(8 << 20, f));
+        }
+        let w = self.log.as_mut().unwrap();
+        let p = self.dir.join(format!("log-{}.bin", self.generation));
+        w.write_all(&(payload.len() as u32).to_le_bytes()).map_err(io(&p))?;
+        w.write_all(&crc32fast::hash(payload).to_le_bytes()).map_err(io(&p))?;
+        w.write_all(payload).map_err(io(&p))?;
+        Ok(())
+    }
+
+    /// Hands buffered log records to the OS (they survive a process kill from here).
+    pub fn flush(&mut self) -> Result<(), PersistError> {
+        if let Some(w) = &mut self.log {
+            let p = self.dir.join(format!("log-{}.bin", self.generation));
+            w.flush().map_err(io(&p))?;
+        }
+        Ok(())
+    }
+
+    /// Loads the snapshot (if any, and sound) and returns the log payloads to replay.
+    /// `empty` builds the state to use without a snapshot.
+    pub fn load(&mut self, empty: impl FnOnce() -> State, limiter_cfg: &crate::limiter::LimiterConfig) -> (State, Vec<Vec<u8>>, LoadReport) {
+        let mut report = LoadReport::default();
+        let snap = self.snap_path();
+        let mut state = match fs::read(&snap) {
+            Ok(bytes) => match Self::check_snapshot(&bytes).and_then(|body| Self::decode_state(body, limiter_cfg)) {
+                Ok(st) => {
+                    report.snapshot_items = st.table.len();
+                    st
+                }
+                Err(reason) => {
+                    let msg = format!("{}: corrupt snapshot ({reason}); set aside as snapshot.bin.corrupt, starting empty", snap.display());
+                    tracing::error!("{msg}");
+                    let _ = fs::rename(&snap, self.dir.join("snapshot.bin.corrupt"));
+                    report.problems.push(msg);
+                    empty()
+                }
+            },
+            Err(_) => empty(),
+        };
+        self.generation = state.generation;
+        // Replay every log at or after the snapshot's generation, in order.
+        let mut gens: Vec<u64> = fs::read_dir(&self.dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_prefix("log-")?.strip_suffix(".bin")?.parse().ok()))
+            .filter(|g| *g >= state.generation)
+            .collect();
+        gens.sort();
+        let mut payloads = vec![];
+        for g in &gens {
+            let p = self.log_path(*g);
+            let mut bytes = vec![];
+            if let Err(e) = File::open(&p).and_then(|mut f| f.read_to_end(&mut bytes)) {
+                let msg = format!("{}: unreadable log ({e}); skipped", p.display());
+                tracing::error!("{msg}");
+                report.problems.push(msg);
+                continue;
+            }
+            let mut at = 0;
+            while at < bytes.len() {
+                let bad = |why: String| format!("{}: record at byte {at}: {why}", p.display());
+                if bytes.len() - at < 8 {
+                    report.problems.push(bad("truncated header".into()));
+                    break;
+                }
+                let len = u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+                let crc = u32::from_le_bytes(bytes[at + 4..at + 8].try_into().unwrap());
+                let Some(payload) = bytes.get(at + 8..at + 8 + len) else {
+                    report.problems.push(bad(format!("truncated: {len} bytes announced")));
+                    break;
+                };
+                if crc32fast::hash(payload) != crc {
+                    report.problems.push(bad("checksum mismatch".into()));
+                    break;
+                }
+                payloads.push(payload.to_vec());
+                at += 8 + len;
+            }
+            if at < bytes.len() {
+                tracing::error!("{}", report.problems.last().unwrap());
+                // Keep what was good; set the damaged tail aside for inspection.
+                let _ = fs::write(p.with_extension("bin.corrupt"), &bytes[at..]);
+                let _ = OpenOptions::new().write(true).open(&p).and_then(|f| f.set_len(at as u64));
+            }
+        }
+        // Continue appending to the newest generation found.
+        if let Some(g) = gens.last() {
+            self.generation = *g;
+            state.generation = *g;
+        }
+        report.log_records = payloads.len();
+        (state, payloads, report)
+    }
+
+    fn check_snapshot(bytes: &[u8]) -> Result<&[u8], String> {
+        if bytes.len() < 24 || &bytes[..8] != SNAP_MAGIC {
+            return Err("bad magic or too short".into());
+        }
+        let v = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
+        if v != SNAP_VERSION {
+            return Err(format!("version {v}, expected {SNAP_VERSION}"));
+        }
+        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+        let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap());
+        let body = bytes.get(24..24 + len).ok_or(format!("truncated: {} of {len} body bytes", bytes.len() - 24))?;
+        if crc32fast::hash(body) != crc {
+            return Err("checksum mismatch".into());
+        }
+        Ok(body)
+    }
+
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+}

@@ -1,0 +1,181 @@
+//! The replay server on Zenoh.
+//!
+//! - transitions arrive on `navrl/<run>/transitions/*` (a bounded FIFO handler: when
+//!   it is full, Zenoh's reader waits, which is the backpressure a publisher with
+//!   `CongestionControl::Block` expects);
+//! - sample requests arrive on the `navrl/<run>/replay/sample` queryable; one that
+//!   cannot be answered yet waits (rate limiter, lockstep, empty table) up to
+//!   `query_wait_ms`, then is finalised with an error reply so the asker never hangs;
+//! - stats go out on `navrl/<run>/stats/replay/<id>` every `stats_interval_ms` (and
+//!   whenever flow control flips): workers read `accepting` and their origin's
+//!   watermark from them;
+//! - a liveliness token on `navrl/<run>/alive/replay/<id>`.
+
+use crate::persist::Persistence;
+use crate::state::{Offer, ReplayConfig, ReplayState};
+use anyhow::Context;
+use navrl_proto::{decode, encode, Dims, Keys, ReplayStats, SampleRequest, Stats};
+use std::collections::{BTreeMap, VecDeque};
+use std::future::Future;
+use std::time::{Duration, Instant};
+use tokio::sync::watch;
+use zenoh::handlers::FifoChannel;
+use zenoh::qos::CongestionControl;
+use zenoh::query::Query;
+
+/// What the embedding process can watch while the server runs.
+#[derive(Clone)]
+pub struct ReplayHandle {
+    pub stats: watch::Receiver<ReplayStats>,
+}
+
+/// Logs the first occurrences of each problem, then every power of two.
+fn noisy(counts: &mut BTreeMap<&'static str, u64>, key: &'static str) -> bool {
+    let c = counts.entry(key).or_insert(0);
+    *c += 1;
+    c.is_power_of_two()
+}
+
+/// Runs the server on `session` until `shutdown` resolves; a clean stop flushes the
+/// log and writes a final snapshot, so nothing accepted is lost.
+pub async fn run(
+    session: zenoh::Session,
+    cfg: ReplayConfig,
+    dims: Dims,
+    keys: Keys,
+    id: String,
+    seed: u64,
+    stats_tx: Option<watch::Sender<ReplayStats>>,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<ReplayStats> {
+    let (mut state, report) = ReplayState::open(cfg.clone(), dims, seed).map_err(anyhow::Error::msg).context("opening the replay state")?;
+    if report.snapshot_items + report.log_records > 0 {
+        tracing::info!("replay: restored {} items from the snapshot and {} log records", report.snapshot_items, report.log_records);
+    }
+    for p in &report.problems {
+        tracing::error!("replay: {p}");
+    }
+    let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    let subscriber = session.declare_subscriber(keys.transitions_all()).with(FifoChannel::new(4096)).await.map_err(z)?;
+    let queryable = session.declare_queryable(keys.sample()).with(FifoChannel::new(1024)).await.map_err(z)?;
+    // Stats are periodic: dropping one under congestion is harmless, blocking on a slow
+    // subscriber could stall this loop and, through Zenoh's backpressure, the workers.
+    let stats_pub = session.declare_publisher(keys.stats("replay", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
+    let _token = session.liveliness().declare_token(keys.alive("replay", &id)).await.map_err(z)?;
+    tracing::info!("replay server {id} up: table {} x {}, run {}", cfg.table, cfg.capacity, keys.run());
+
+    let mut waiting: VecDeque<(Query, SampleRequest, Instant)> = VecDeque::new();
+    let mut flush = tokio::time::interval(Duration::from_millis(cfg.flush_interval_ms.max(10)));
+    let mut stats_tick = tokio::time::interval(Duration::from_millis(cfg.stats_interval_ms.max(10)));
+    let mut snap_tick = tokio::time::interval(Duration::from_secs(cfg.snapshot_interval_s.max(1)));
+    snap_tick.tick().await;
+    let mut snap_job: Option<tokio::task::JoinHandle<Result<(), crate::persist::PersistError>>> = None;
+    let mut warned: BTreeMap<&'static str, u64> = BTreeMap::new();
+    let mut was_accepting = true;
+    let wait = Duration::from_millis(cfg.query_wait_ms);
+    tokio::pin!(shutdown);
+
+    loop {
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => break,
+            r = subscriber.recv_async() => {
+                let Ok(sample) = r else { break };
+                let bytes = sample.payload().to_bytes();
+                if let Offer::Rejected(e) = state.offer(&bytes) {
+                    if noisy(&mut warned, e.reason()) {
+                        tracing::warn!("replay: refused transitions on {}: {e} ({} so far)", sample.key_expr(), warned[e.reason()]);
+                    }
+                }
+                serve_waiting(&mut state, &mut waiting).await;
+            }
+            r = queryable.recv_async() => {
+                let Ok(query) = r else { break };
+                let req = match query.payload().map(|p| decode::<SampleRequest>(&p.to_bytes(), &dims)) {
+                    Some(Ok(req)) => req,
+                    Some(Err(e)) => {
+                        state.reject(&e);
+                        if noisy(&mut warned, "bad_request") {
+                            tracing::warn!("replay: bad sample request: {e}");
+                        }
+                        let _ = query.reply_err(format!("bad sample request: {e}")).await;
+                        continue;
+                    }
+                    None => {
+                        let _ = query.reply_err("sample request without payload").await;
+                        continue;
+                    }
+                };
+                waiting.push_back((query, req, Instant::now()));
+                serve_waiting(&mut state, &mut waiting).await;
+            }
+            _ = flush.tick() => state.flush(),
+            _ = stats_tick.tick() => {
+                // Finalise queries that waited too long: the asker gets an answer, not a hang.
+                while waiting.front().is_some_and(|(_, _, t)| t.elapsed() > wait) {
+                    let (q, req, _) = waiting.pop_front().unwrap();
+                    let _ = q.reply_err(format!("no batch of {} within {} ms (table {}, limiter holding)", req.batch, wait.as_millis(), state.table.len())).await;
+                }
+                let st = state.stats();
+                was_accepting = st.accepting;
+                publish_stats(&stats_pub, &st, &stats_tx).await;
+            }
+            _ = snap_tick.tick() => {
+                if snap_job.as_ref().is_some_and(|j| !j.is_finished()) {
+                    continue;
+                }
+                if let Some((g, body)) = state.snapshot_body() {
+                    let dir = state.persist.as_ref().unwrap().dir().to_path_buf();
+                    snap_job = Some(tokio::task::spawn_blocking(move || Persistence::write_snapshot(&dir, g, &body)));
+                }
+            }
+        }
+        // Flow control flips are published at once, not at the next tick.
+        if state.accepting() != was_accepting {
+            was_accepting = state.accepting();
+            publish_stats(&stats_pub, &state.stats(), &stats_tx).await;
+        }
+    }
+
+    // Clean stop: nothing accepted may be lost.
+    if let Some(j) = snap_job.take() {
+        let _ = j.await;
+    }
+    for (q, _, _) in waiting.drain(..) {
+        let _ = q.reply_err("replay server shutting down").await;
+    }
+    state.flush();
+    if let Some((g, body)) = state.snapshot_body() {
+        let dir = state.persist.as_ref().unwrap().dir().to_path_buf();
+        match tokio::task::spawn_blocking(move || Persistence::write_snapshot(&dir, g, &body)).await {
+            Ok(Ok(())) => tracing::info!("replay: final snapshot written ({} items)", state.table.len()),
+            Ok(Err(e)) => tracing::error!("replay: final snapshot failed: {e} (the log still holds everything)"),
+            Err(e) => tracing::error!("replay: final snapshot task failed: {e}"),
+        }
+    }
+    let st = state.stats();
+    publish_stats(&stats_pub, &st, &stats_tx).await;
+    Ok(st)
+}
+
+async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, st: &ReplayStats, tx: &Option<watch::Sender<ReplayStats>>) {
+    if let Err(e) = p.put(encode(&Stats::Replay(st.clone()))).await {
+        tracing::debug!("replay: stats publish failed: {e}");
+    }
+    if let Some(tx) = tx {
+        let _ = tx.send(st.clone());
+    }
+}
+
+/// Answers waiting queries in arrival order while the state allows.
+async fn serve_waiting(state: &mut ReplayState, waiting: &mut VecDeque<(Query, SampleRequest, Instant)>) {
+    while let Some((_, req, _)) = waiting.front() {
+        let Some(batch) = state.try_sample(req) else { break };
+        let (q, _, _) = waiting.pop_front().unwrap();
+        let ke = q.key_expr().clone();
+        if let Err(e) = q.reply(ke, encode(&batch)).await {
+            tracing::debug!("replay: reply failed: {e}");
+        }
+        // Dropping `q` finalises the query.
+    }
+}

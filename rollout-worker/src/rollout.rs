@@ -1,0 +1,252 @@
+//! The environment loop of a worker, without any networking: M environments stepped
+//! together, actions from the local policy plus exploration noise (eq. 5), and
+//! transitions laid out the way the wire carries them.
+
+use navrl_policy::noise::{NoiseConfig, NoiseState};
+use navrl_policy::obs::{raw_state, FrameStack, ObsConfig, ObsInput, ScanView};
+use navrl_policy::{Arch, Policy};
+use navrl_proto::TransitionBatch;
+use navrl_sim::batch::{BatchEnv, EpisodeSource, ScenarioPool};
+use navrl_sim::{EnvConfig, EpisodeMetrics, Sensors, Split};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Episode sources a worker draws from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoolConfig {
+    /// Layouts generated at start.
+    pub initial: usize,
+    /// Most layouts held at once.
+    pub capacity: usize,
+    /// A new layout every this many episodes.
+    pub grow_every: u32,
+}
+
+impl Default for PoolConfig {
+    fn default() -> Self {
+        PoolConfig { initial: 8, capacity: 512, grow_every: 25 }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RolloutConfig {
+    /// Environments stepped together (M).
+    pub envs: usize,
+    pub noise: NoiseConfig,
+    /// Uniform random actions for this many steps per worker, and until the first weights.
+    pub warmup_steps: u64,
+    pub pool: PoolConfig,
+}
+
+impl Default for RolloutConfig {
+    fn default() -> Self {
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default() }
+    }
+}
+
+/// Sim sensors as the policy's observation input.
+pub fn obs_input<'a>(s: &Sensors<'a>) -> ObsInput<'a> {
+    ObsInput {
+        pose: s.pose,
+        velocity: s.velocity,
+        goal: s.goal,
+        scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
+        prev_action: s.prev_action,
+    }
+}
+
+pub struct Rollout {
+    cfg: RolloutConfig,
+    obs_cfg: ObsConfig,
+    zd: usize,
+    ad: usize,
+    pub worker: String,
+    pub epoch: u64,
+    envs: BatchEnv,
+    stacks: Vec<FrameStack>,
+    noise: Vec<NoiseState>,
+    /// Current stacked raw state per env (M x zd) and previous actions (M x ad).
+    obs: Vec<f32>,
+    prev: Vec<f32>,
+    step_in_episode: Vec<u32>,
+    policy: Option<Policy>,
+    rng: Pcg64Mcg,
+    /// Environment steps taken (all envs).
+    pub env_steps: u64,
+    /// Next sequence number.
+    pub next_seq: u64,
+    pub episodes: u64,
+    recent: VecDeque<EpisodeMetrics>,
+    /// Finished episodes not yet collected by `drain_finished` (bounded).
+    finished: VecDeque<EpisodeMetrics>,
+    raw: Vec<f32>,
+    next: Vec<f32>,
+    acts: Vec<f32>,
+    logp: Vec<f32>,
+    reset_idx: Vec<usize>,
+}
+
+impl Rollout {
+    /// `stream`/`streams` split the training layouts between workers.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(cfg: RolloutConfig, env: EnvConfig, arch: &Arch, worker: &str, epoch: u64, seed: u64, stream: u64, streams: u64) -> navrl_sim::error::Result<Rollout> {
+        let p = &cfg.pool;
+        let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
+        let m = cfg.envs.max(1);
+        let envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env);
+        let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
+        let mut r = Rollout {
+            obs_cfg: arch.obs.clone(),
+            zd,
+            ad,
+            worker: worker.to_string(),
+            epoch,
+            stacks: (0..m).map(|_| FrameStack::new(sd)).collect(),
+            noise: vec![NoiseState::default(); m],
+            obs: vec![0.0; m * zd],
+            prev: vec![0.0; m * ad],
+            step_in_episode: vec![0; m],
+            policy: None,
+            rng: Pcg64Mcg::seed_from_u64(seed ^ 0x726f_6c6c),
+            env_steps: 0,
+            next_seq: 0,
+            episodes: 0,
+            recent: VecDeque::new(),
+            finished: VecDeque::new(),
+            raw: vec![0.0; sd],
+            next: vec![0.0; zd],
+            acts: vec![0.0; m * ad],
+            logp: vec![0.0; m],
+            reset_idx: Vec::new(),
+            envs,
+            cfg,
+        };
+        for i in 0..m {
+            r.observe_fresh(i);
+        }
+        Ok(r)
+    }
+
+    /// Starts env i's observation history from its current state.
+    fn observe_fresh(&mut self, i: usize) {
+        self.stacks[i].reset();
+        self.noise[i].reset();
+        self.step_in_episode[i] = 0;
+        self.prev[i * self.ad..(i + 1) * self.ad].iter_mut().for_each(|v| *v = 0.0);
+        let s = self.envs.envs[i].sensors();
+        raw_state(&self.obs_cfg, &obs_input(&s), &mut self.raw);
+        let zd = self.zd;
+        self.stacks[i].push(&self.raw, &mut self.obs[i * zd..(i + 1) * zd]);
+    }
+
+    pub fn set_policy(&mut self, p: Policy) {
+        self.policy = Some(p);
+    }
+
+    pub fn policy_version(&self) -> Option<u64> {
+        self.policy.as_ref().map(|p| p.version)
+    }
+
+    pub fn envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// Success rate and mean return over the last 100 episodes.
+    pub fn recent(&self) -> (f32, f32, usize) {
+        let n = self.recent.len();
+        if n == 0 {
+            return (0.0, 0.0, 0);
+        }
+        let succ = self.recent.iter().filter(|m| m.outcome == navrl_sim::Outcome::Success).count() as f32 / n as f32;
+        let ret = self.recent.iter().map(|m| m.episode_return).sum::<f32>() / n as f32;
+        (succ, ret, n)
+    }
+
+    /// Episodes finished since the last call (at most the last 10,000).
+    pub fn drain_finished(&mut self) -> Vec<EpisodeMetrics> {
+        self.finished.drain(..).collect()
+    }
+
+    /// Steps every environment once and appends their M transitions to `out`.
+    pub fn step(&mut self, out: &mut TransitionBatch) {
+        let (m, zd, ad) = (self.envs.len(), self.zd, self.ad);
+        let random = self.policy.is_none() || self.env_steps < self.cfg.warmup_steps;
+        let version = self.policy_version().unwrap_or(0);
+        if random {
+            self.acts.iter_mut().for_each(|a| *a = self.rng.random_range(-1.0..1.0));
+            self.logp.iter_mut().for_each(|l| *l = 0.0);
+        } else {
+            let p = self.policy.as_mut().unwrap();
+            if p.arch.variant.is_ppo() {
+                p.sample(&self.obs, &self.prev, &mut self.acts, &mut self.logp, &mut self.rng);
+            } else {
+                p.act(&self.obs, &self.prev, &mut self.acts);
+                let sigma_steps = self.env_steps;
+                for i in 0..m {
+                    let e = self.noise[i].sample(&self.cfg.noise, sigma_steps, &mut self.rng);
+                    for j in 0..ad {
+                        let a = &mut self.acts[i * ad + j];
+                        *a = (*a + e[j]).clamp(-1.0, 1.0);
+                    }
+                }
+            }
+        }
+        let actions: Vec<[f32; 2]> = (0..m).map(|i| [self.acts[i * ad], self.acts[i * ad + 1.min(ad - 1)]]).collect();
+        let results: Vec<_> = self.envs.step(&actions).to_vec();
+        let ppo = self.policy.as_ref().is_some_and(|p| p.arch.variant.is_ppo());
+        for (i, r) in results.iter().enumerate() {
+            let s = self.envs.envs[i].sensors();
+            raw_state(&self.obs_cfg, &obs_input(&s), &mut self.raw);
+            let next = &mut self.next;
+            self.stacks[i].push(&self.raw, next);
+            out.seq.push(self.next_seq);
+            self.next_seq += 1;
+            out.policy_version.push(version);
+            out.env_slot.push(i as u32);
+            out.step.push(self.step_in_episode[i]);
+            out.obs.0.extend_from_slice(&self.obs[i * zd..(i + 1) * zd]);
+            out.next_obs.0.extend_from_slice(next);
+            out.action.0.extend_from_slice(&self.acts[i * ad..(i + 1) * ad]);
+            out.prev_action.0.extend_from_slice(&self.prev[i * ad..(i + 1) * ad]);
+            out.reward.0.push(r.reward);
+            let terminal = matches!(r.outcome, Some(navrl_sim::Outcome::Success | navrl_sim::Outcome::Collision));
+            out.done.push(terminal as u8);
+            out.truncated.push(matches!(r.outcome, Some(navrl_sim::Outcome::Timeout)) as u8);
+            if ppo {
+                out.logp.0.push(self.logp[i]);
+            }
+            self.obs[i * zd..(i + 1) * zd].copy_from_slice(next);
+            // The env clips; what it applied is the next step's previous action.
+            let applied = s.prev_action;
+            self.prev[i * ad..(i + 1) * ad].copy_from_slice(&applied[..ad]);
+            self.step_in_episode[i] += 1;
+        }
+        self.env_steps += m as u64;
+        for f in self.envs.finished.drain(..) {
+            self.recent.push_back(f.clone());
+            if self.recent.len() > 100 {
+                self.recent.pop_front();
+            }
+            self.finished.push_back(f);
+            if self.finished.len() > 10_000 {
+                self.finished.pop_front();
+            }
+            self.episodes += 1;
+        }
+        let mut idx = std::mem::take(&mut self.reset_idx);
+        self.envs.reset_finished(&mut idx);
+        for &i in &idx {
+            self.observe_fresh(i);
+        }
+        self.reset_idx = idx;
+    }
+
+    /// An empty batch with this worker's origin filled in.
+    pub fn empty_batch(&self) -> TransitionBatch {
+        TransitionBatch { worker: self.worker.clone(), epoch: self.epoch, obs_dim: self.zd as u32, act_dim: self.ad as u32, ..Default::default() }
+    }
+}

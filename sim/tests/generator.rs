@@ -1,0 +1,83 @@
+//! The training-world generator: Table 3's counts, solvable legs, long paths, and
+//! train/test splits that share no layout, obstacle combination, target sequence,
+//! speed or steering pattern. Also the difficulty floor on the test split.
+
+use navrl_sim::controllers::{RandomActions, StraightToGoal};
+use navrl_sim::eval::{evaluate, split_scenarios};
+use navrl_sim::movers::BehaviourSpec;
+use navrl_sim::scenario::generator::Combination;
+use navrl_sim::{EnvConfig, Split, Summary};
+use std::collections::HashSet;
+
+fn signature(sc: &navrl_sim::Scenario) -> (String, String) {
+    let layout = format!("{:?}", sc.spec.statics.iter().map(|s| format!("{s:?}")).collect::<Vec<_>>());
+    let targets = sc.spec.goals.iter().map(|g| format!("{:.0},{:.0}", g[0], g[1])).collect::<Vec<_>>().join(";");
+    (layout, targets)
+}
+
+#[test]
+fn scenarios_match_table_3_and_are_solvable() {
+    for split in [Split::Train, Split::Test] {
+        for i in 0..8 {
+            let sc = navrl_sim::scenario::generate(split, i).unwrap();
+            assert_eq!(sc.legs.len(), 12, "12 target points");
+            assert_eq!(sc.movers.len(), 6, "6 dynamic units");
+            assert_eq!(sc.world.bounds.size(), navrl_sim::Vec2::splat(20.0));
+            let combo = sc.spec.info["combination"].clone();
+            assert!(combo.contains("gates") && combo.contains("loops") && combo.contains("channels") && combo.contains("corners") && combo.contains("dynamic"), "five scene kinds: {combo}");
+            for (k, l) in sc.legs.iter().enumerate() {
+                // Solvable: a collision-free path exists (A* on the map inflated by the radius).
+                let path = sc.planner.shortest(l.start, l.goal).expect("solvable");
+                assert!((path.length() - l.shortest).abs() < 1e-3);
+                assert!(l.shortest > 12.0 && l.shortest < 24.0, "{split:?} {i} leg {k}: {} m", l.shortest);
+                for p in &path.points {
+                    assert!(sc.planner.grid.at_point(*p) >= sc.robot.radius - 0.01, "path point {p:?} too close");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn splits_are_disjoint() {
+    let train: Vec<_> = (0..40).map(|i| navrl_sim::scenario::generate(Split::Train, i).unwrap()).collect();
+    let test: Vec<_> = (0..20).map(|i| navrl_sim::scenario::generate(Split::Test, i).unwrap()).collect();
+    let tr_combo: HashSet<String> = train.iter().map(|s| s.spec.info["combination"].clone()).collect();
+    let te_combo: HashSet<String> = test.iter().map(|s| s.spec.info["combination"].clone()).collect();
+    assert!(tr_combo.is_disjoint(&te_combo), "obstacle combinations overlap");
+    let tr: HashSet<(String, String)> = train.iter().map(signature).collect();
+    for s in &test {
+        let (layout, targets) = signature(s);
+        assert!(!tr.iter().any(|(l, _)| *l == layout), "layout shared");
+        assert!(!tr.iter().any(|(_, t)| *t == targets), "target sequence shared");
+    }
+    // Dynamics: test speeds above every training speed, disjoint steering patterns.
+    let (tr_hi, te_lo) = (Split::Train.speeds()[1], Split::Test.speeds()[0]);
+    assert!(te_lo >= tr_hi);
+    let kinds = |split: Split| split.behaviours().iter().map(BehaviourSpec::kind).collect::<HashSet<_>>();
+    assert!(kinds(Split::Train).is_disjoint(&kinds(Split::Test)));
+    for s in &test {
+        for m in &s.movers {
+            assert!(m.behaviours.iter().all(|b| kinds(Split::Test).contains(b.kind())));
+            assert!(m.speed.bounds().0 >= te_lo);
+        }
+    }
+    assert!(Combination::of(Split::Test).iter().all(|c| c.split() == Split::Test));
+}
+
+#[test]
+fn difficulty_floor_on_the_test_split() {
+    let sc = split_scenarios(Split::Test, 10).unwrap();
+    let straight = Summary::of(&evaluate(&sc, &mut StraightToGoal, &EnvConfig::default()));
+    let random = Summary::of(&evaluate(&sc, &mut RandomActions::new(3), &EnvConfig::default()));
+    eprintln!("difficulty floor on 120 test legs: straight-to-goal {:.1}%, random {:.1}%", 100.0 * straight.success_rate, 100.0 * random.success_rate);
+    assert!(straight.success_rate <= 0.40, "straight-to-goal succeeds on {:.1}%", 100.0 * straight.success_rate);
+    assert!(random.success_rate <= 0.05, "random succeeds on {:.1}%", 100.0 * random.success_rate);
+}
+
+#[test]
+fn generation_is_deterministic() {
+    let a = navrl_sim::scenario::generate(Split::Test, 3).unwrap();
+    let b = navrl_sim::scenario::generate(Split::Test, 3).unwrap();
+    assert_eq!(a.spec, b.spec);
+}

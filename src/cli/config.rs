@@ -1,0 +1,157 @@
+//! The one configuration file (TOML). `configs/default.toml` documents every knob;
+//! a missing key takes its default, an unknown key is an error naming it.
+
+use anyhow::Context;
+use navrl_learner::LearnerConfig;
+use navrl_policy::{Arch, DdpgConfig, PpoConfig};
+use navrl_proto::NetConfig;
+use navrl_replay::ReplayConfig;
+use navrl_sim::EnvConfig;
+use navrl_worker::rollout::RolloutConfig;
+use navrl_worker::WorkerConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Run-level settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Directory name under `runs/`, and the run id in every key expression.
+    pub name: String,
+    pub seed: u64,
+    /// Rollout workers started by `navrl train`.
+    pub workers: usize,
+    /// Wall-clock budget of `navrl train`, minutes (0: until Ctrl-C or max_updates).
+    pub minutes: f64,
+    /// Deterministic embedded mode: rounds of `lockstep_steps` env steps per env and
+    /// a fixed number of updates per round; same seed, same weights, bit for bit.
+    pub lockstep: bool,
+    pub lockstep_steps: u64,
+    /// Scenarios of the held-out test split in the final evaluation (12 legs each).
+    pub final_eval_scenarios: usize,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 28.0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
+    }
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavrlConfig {
+    pub run: RunConfig,
+    pub arch: Arch,
+    pub ddpg: DdpgConfig,
+    pub ppo: PpoConfig,
+    pub env: EnvConfig,
+    pub rollout: RolloutConfig,
+    pub worker: WorkerConfig,
+    pub replay: ReplayConfig,
+    pub learner: LearnerConfig,
+    pub net: NetConfig,
+}
+
+impl NavrlConfig {
+    pub fn load(path: &Path) -> anyhow::Result<NavrlConfig> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    pub fn parse(text: &str, name: &str) -> anyhow::Result<NavrlConfig> {
+        let c: NavrlConfig = toml::from_str(text).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        c.validate().map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        Ok(c)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises")
+    }
+
+    /// Range checks the types cannot express, each naming its key.
+    pub fn validate(&self) -> Result<(), String> {
+        navrl_proto::messages::check_id("run.name", &self.run.name).map_err(|e| e.to_string())?;
+        let pos = |k: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("`{k}` must be positive, got {v}")) };
+        if self.run.workers == 0 {
+            return Err("`run.workers` must be at least 1".into());
+        }
+        if !(self.run.minutes >= 0.0 && self.run.minutes.is_finite()) {
+            return Err(format!("`run.minutes` must be >= 0, got {}", self.run.minutes));
+        }
+        if self.arch.adim != 2 {
+            return Err(format!("`arch.adim` must be 2 (dv, domega), got {}", self.arch.adim));
+        }
+        if self.arch.latent == 0 || self.arch.hidden == 0 {
+            return Err("`arch.latent` and `arch.hidden` must be at least 1".into());
+        }
+        pos("ddpg.actor_lr", self.ddpg.actor_lr)?;
+        pos("ddpg.critic_lr", self.ddpg.critic_lr)?;
+        pos("ddpg.tau", self.ddpg.tau)?;
+        if !(0.0..1.0).contains(&self.ddpg.gamma) {
+            return Err(format!("`ddpg.gamma` must be in [0, 1), got {}", self.ddpg.gamma));
+        }
+        if self.ddpg.batch == 0 || self.ddpg.batch > 65_536 {
+            return Err(format!("`ddpg.batch` must be in 1..=65536, got {}", self.ddpg.batch));
+        }
+        pos("ppo.lr", self.ppo.lr)?;
+        if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
+            return Err(format!("`ppo.rollout` must be in 1..=65536, got {}", self.ppo.rollout));
+        }
+        if self.rollout.envs == 0 {
+            return Err("`rollout.envs` must be at least 1".into());
+        }
+        if self.replay.capacity == 0 {
+            return Err("`replay.capacity` must be at least 1".into());
+        }
+        self.replay.table_kind()?;
+        pos("replay.limiter.samples_per_insert", self.replay.limiter.samples_per_insert)?;
+        if self.arch.variant.is_ppo() && self.replay.table != "fifo" {
+            return Err("variant `ppo` needs `replay.table = \"fifo\"`".into());
+        }
+        if !self.arch.variant.is_ppo() && self.replay.table != "uniform" {
+            return Err(format!("variant `{}` needs `replay.table = \"uniform\"`", self.arch.variant.name()));
+        }
+        if self.worker.publish_every == 0 {
+            return Err("`worker.publish_every` must be at least 1".into());
+        }
+        for e in self.net.listen.iter().chain(&self.net.connect) {
+            NetConfig::check_endpoint(e).map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    }
+
+    /// Switches the defaults that differ between DDPG and PPO.
+    pub fn for_variant(mut self) -> Self {
+        if self.arch.variant.is_ppo() {
+            self.replay.table = "fifo".into();
+        }
+        self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_default_parses_and_equals_builtin() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/default.toml")).unwrap();
+        let c = NavrlConfig::parse(&text, "default.toml").unwrap();
+        assert_eq!(c, NavrlConfig::default(), "configs/default.toml must document the built-in defaults");
+    }
+
+    #[test]
+    fn bad_configs_name_the_key() {
+        for (text, key) in [
+            ("[ddpg]\ngamma = 1.5\n", "ddpg.gamma"),
+            ("[run]\nworkers = 0\n", "run.workers"),
+            ("[run]\nname = \"a/b\"\n", "run.name"),
+            ("[replay]\ntable = \"stack\"\n", "replay.table"),
+            ("[ddpg]\nlearning_rate = 1\n", "learning_rate"),
+            ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
+        ] {
+            let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
+            assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");
+        }
+    }
+}

@@ -1,0 +1,54 @@
+//! The terminal progress bar of long commands, and a log writer that keeps log lines
+//! from tearing through it.
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::io::Write;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+static BAR: OnceLock<ProgressBar> = OnceLock::new();
+
+pub fn bar(quiet: bool, minutes: f64) -> ProgressBar {
+    let total = if minutes > 0.0 { (minutes * 60.0) as u64 } else { 0 };
+    let b = if quiet { ProgressBar::hidden() } else if total > 0 { ProgressBar::new(total) } else { ProgressBar::new_spinner() };
+    b.set_draw_target(if quiet { ProgressDrawTarget::hidden() } else { ProgressDrawTarget::stderr_with_hz(4) });
+    let style = if total > 0 { "{elapsed_precise} [{bar:24.cyan/blue}] {msg}" } else { "{elapsed_precise} {spinner} {msg}" };
+    b.set_style(ProgressStyle::with_template(style).unwrap().progress_chars("=> "));
+    b.enable_steady_tick(Duration::from_millis(250));
+    let _ = BAR.set(b.clone());
+    b
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn update(b: &ProgressBar, elapsed: Duration, updates: u64, env_steps: u64, train_success: f32, eval: Option<f32>, lag: f64, replay_size: u64) {
+    let s = elapsed.as_secs_f64().max(1e-3);
+    b.set_position(elapsed.as_secs());
+    let eval = eval.map(|e| format!("{:.1}%", 100.0 * e)).unwrap_or_else(|| "-".into());
+    b.set_message(format!(
+        "{:.0} upd/s | {:.0} env steps/s | train success {:.0}% | test success {} | lag {:.1} | replay {}k",
+        updates as f64 / s,
+        env_steps as f64 / s,
+        100.0 * train_success,
+        eval,
+        lag,
+        replay_size / 1000
+    ));
+}
+
+/// stderr, but printed above the progress bar while one is shown.
+pub struct LogWriter;
+
+impl Write for LogWriter {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match BAR.get() {
+            Some(b) if !b.is_finished() && !b.is_hidden() => {
+                b.suspend(|| std::io::stderr().write_all(buf))?;
+            }
+            _ => std::io::stderr().write_all(buf)?,
+        }
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
+}

@@ -1,0 +1,175 @@
+//! One role per process, for lab machines and docker-compose:
+//! `navrl replay-server`, `navrl learner`, `navrl worker`.
+
+use super::common::{close_session, now_epoch, open_session, runtime, shutdown_signal};
+use super::config::NavrlConfig;
+use anyhow::Context;
+use clap::Args;
+use navrl_learner::core::LearnerCore;
+use navrl_learner::{LearnerIo, LearnerShared};
+use navrl_proto::{Dims, Keys};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// Flags every role takes.
+#[derive(Args, Clone)]
+pub struct RoleArgs {
+    /// Configuration file (built-in defaults when absent).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Endpoints to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// Endpoints to connect to, e.g. tcp/replay-host:7447 (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// A Zenoh JSON5 config used as the base (TLS, user/password, access control).
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+    /// peer, client or router.
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Role id (key-expression safe).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// Run name (overrides `run.name`): every role of one run must share it, since it is
+    /// the second segment of every key expression.
+    #[arg(long)]
+    pub run: Option<String>,
+}
+
+impl RoleArgs {
+    fn config(&self) -> anyhow::Result<NavrlConfig> {
+        let mut c = match &self.config {
+            Some(p) => NavrlConfig::load(p)?,
+            None => NavrlConfig::default(),
+        };
+        if !self.listen.is_empty() {
+            c.net.listen = self.listen.clone();
+        }
+        if !self.connect.is_empty() {
+            c.net.connect = self.connect.clone();
+        }
+        if self.zenoh_config.is_some() {
+            c.net.zenoh_config = self.zenoh_config.clone();
+        }
+        if self.mode.is_some() {
+            c.net.mode = self.mode.clone();
+        }
+        if let Some(r) = &self.run {
+            c.run.name = r.clone();
+        }
+        c.validate().map_err(anyhow::Error::msg)?;
+        Ok(c)
+    }
+}
+
+#[derive(Args)]
+pub struct ReplayArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// Snapshot and log directory (none: memory only).
+    #[arg(long)]
+    pub data_dir: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct LearnerArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// Checkpoints and metrics go here.
+    #[arg(long, default_value = "runs/learner")]
+    pub run_dir: PathBuf,
+    /// Continue from run_dir's latest checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+#[derive(Args)]
+pub struct WorkerArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// This worker's share of the training layouts: index and count (by default a hash
+    /// of the id picks one of 1024 shards, so that scaled-out workers see different layouts).
+    #[arg(long)]
+    pub shard: Option<u64>,
+    #[arg(long, default_value_t = 1024)]
+    pub shards: u64,
+    /// Stop after this many environment steps (0: until stopped).
+    #[arg(long)]
+    pub max_env_steps: Option<u64>,
+}
+
+pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    let mut cfg = a.role.config()?;
+    if a.data_dir.is_some() {
+        cfg.replay.data_dir = a.data_dir.clone();
+    }
+    if cfg.net.mode.is_none() {
+        cfg.net.mode = Some("router".into());
+    }
+    if cfg.net.listen.is_empty() {
+        cfg.net.listen = vec!["tcp/0.0.0.0:7447".into()];
+    }
+    let id = a.role.id.clone().unwrap_or_else(|| "replay-0".into());
+    let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
+    let dims = Dims { obs_dim: cfg.arch.zdim(), act_dim: cfg.arch.adim };
+    runtime()?.block_on(async move {
+        let s = open_session(&cfg.net).await?;
+        let st = navrl_replay::run(s.clone(), cfg.replay.clone(), dims, keys, id, cfg.run.seed, None, shutdown_signal()).await?;
+        println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "origins": st.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark})).collect::<Vec<_>>()}));
+        close_session(s).await;
+        Ok(())
+    })
+}
+
+pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
+    let cfg = a.role.config()?;
+    let id = a.role.id.clone().unwrap_or_else(|| "learner-0".into());
+    let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
+    std::fs::create_dir_all(&a.run_dir).with_context(|| format!("creating {}", a.run_dir.display()))?;
+    std::fs::write(a.run_dir.join("config.toml"), cfg.to_toml())?;
+    let core = if a.resume { navrl_learner::service::resume(&a.run_dir, &cfg.arch)? } else { LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
+    let test = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Test, cfg.learner.eval_scenarios)? } else { vec![] };
+    let shared = Arc::new(LearnerShared::default());
+    let val = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Val, cfg.learner.eval_scenarios)? } else { vec![] };
+    let io = LearnerIo { run_dir: a.run_dir.clone(), test_scenarios: test, val_scenarios: val, env: cfg.env.clone(), shared: shared.clone() };
+    runtime()?.block_on(async move {
+        let s = open_session(&cfg.net).await?;
+        let core = navrl_learner::run(s.clone(), cfg.learner.clone(), core, keys, id, io, async move {
+            shutdown_signal().await;
+            shared.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        })
+        .await?;
+        println!("{}", serde_json::json!({"role": "learner", "updates": core.updates, "version": core.version}));
+        close_session(s).await;
+        Ok(())
+    })
+}
+
+pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
+    let mut cfg = a.role.config()?;
+    if let Some(m) = a.max_env_steps {
+        cfg.worker.max_env_steps = m;
+    }
+    let id = a.role.id.clone().unwrap_or_else(default_worker_id);
+    let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
+    let shards = a.shards.max(1);
+    let shard = a.shard.unwrap_or_else(|| id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3)) % shards);
+    let epoch = now_epoch();
+    let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ epoch ^ (shard << 32));
+    runtime()?.block_on(async move {
+        let s = open_session(&cfg.net).await?;
+        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), shutdown_signal()).await?;
+        println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
+        close_session(s).await;
+        Ok(())
+    })
+}
+
+/// `w-<hostname>`, reduced to key-expression-safe characters (one per container).
+fn default_worker_id() -> String {
+    let host = std::fs::read_to_string("/etc/hostname").ok().or_else(|| std::env::var("HOSTNAME").ok()).unwrap_or_else(|| "local".into());
+    let clean: String = host.trim().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' }).take(60).collect();
+    format!("w-{}", if clean.is_empty() { "local".to_string() } else { clean })
+}

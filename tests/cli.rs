@@ -1,0 +1,82 @@
+//! Every entry point, with tiny settings: they run, print what they promise, and
+//! refuse bad input with an error that names it.
+
+mod util;
+
+use std::time::Duration;
+use util::{navrl, write_config, Proc};
+
+fn run_ok(args: &[&str]) -> String {
+    let out = navrl().args(args).output().unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "navrl {args:?} failed: {text}");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn last_json(stdout: &str) -> serde_json::Value {
+    serde_json::from_str(stdout.lines().last().unwrap()).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {stdout}"))
+}
+
+#[test]
+fn benches_end_with_a_json_line() {
+    let peer = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/peer.yaml");
+    let j = last_json(&run_ok(&["bench", "sim", "--world", peer, "--seconds", "0.5", "--json"]));
+    assert!(j["steps_per_s"].as_f64().unwrap() > 0.0 && j["beams"] == 180 && j["envs"] == 1);
+    let j = last_json(&run_ok(&["bench", "learner", "--hidden", "64", "--seconds", "0.5", "--json"]));
+    assert!(j["updates_per_s"].as_f64().unwrap() > 0.0);
+    let j = last_json(&run_ok(&["bench", "inference", "--decisions", "2000", "--json"]));
+    assert!(j["p50_us"].as_f64().unwrap() > 0.0 && j["p99_us"].as_f64().unwrap() >= j["p50_us"].as_f64().unwrap());
+    let j = last_json(&run_ok(&["bench", "replay", "--seconds", "1", "--json"]));
+    assert!(j["ingest_transitions_per_s"].as_f64().unwrap() > 0.0 && j["sample_batches_per_s"].as_f64().unwrap() > 0.0 && j["sample_p99_ms"].as_f64().is_some());
+}
+
+#[test]
+fn train_tiny_then_eval_and_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_config(dir.path(), "");
+    let cfg = cfg.to_str().unwrap();
+    let runs = dir.path().to_str().unwrap();
+    let mut p = Proc::start({
+        let mut c = navrl();
+        c.args(["train", "--quiet", "--config", cfg, "--runs-dir", runs, "--name", "tiny", "--max-updates", "300", "--minutes", "2", "--final-eval-scenarios", "1"]);
+        c
+    });
+    assert!(p.finish(Duration::from_secs(150)).success());
+    let run = dir.path().join("tiny");
+    for f in ["config.toml", "policy.safetensors", "summary.md", "summary.json", "eval_final.csv", "episode.png", "episode.svg", "checkpoints/latest.safetensors"] {
+        assert!(run.join(f).exists(), "missing {f}");
+    }
+    let out = run_ok(&["eval", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--scenarios", "1"]);
+    assert!(out.contains("| dwa |") && out.contains("navrl-full"), "{out}");
+    // Resume continues from the checkpoint: the update count goes on from 300.
+    let mut p = Proc::start({
+        let mut c = navrl();
+        c.args(["train", "--quiet", "--resume", run.to_str().unwrap(), "--max-updates", "400", "--minutes", "2", "--final-eval-scenarios", "0"]);
+        c
+    });
+    assert!(p.finish(Duration::from_secs(150)).success());
+    let stopped = p.json("event", "stopped");
+    assert_eq!(stopped["updates"].as_u64().unwrap(), 400, "{stopped}");
+}
+
+#[test]
+fn bad_input_is_refused_with_a_named_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[ddpg]\ngamma = 2.0\n").unwrap();
+    let out = navrl().args(["train", "--config", bad.to_str().unwrap(), "--runs-dir", dir.path().to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("ddpg.gamma") && err.contains("bad.toml"), "{err}");
+    let world = dir.path().join("w.yaml");
+    std::fs::write(&world, "bounds: [[0, 0], [5, 5]]\nstart: [1, 1]\ngoals: [[4, 4]]\nstatics:\n  - {type: circle, center: [2, 2], radius: -1}\n").unwrap();
+    let out = navrl().args(["bench", "sim", "--seconds", "0.1", "--world", world.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("statics[0].radius") && err.contains("w.yaml"), "{err}");
+    let junk = dir.path().join("junk.safetensors");
+    std::fs::write(&junk, b"not weights").unwrap();
+    let out = navrl().args(["eval", "--weights", junk.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("junk.safetensors"));
+}

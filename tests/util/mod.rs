@@ -1,0 +1,143 @@
+//! Helpers for tests that start the real `navrl` binary.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+pub fn navrl() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_navrl"));
+    c.env("NAVRL_LOG", "info,zenoh=warn,zenoh_transport=warn");
+    c
+}
+
+/// A small, fast configuration for integration tests.
+pub const TEST_CONFIG: &str = r#"
+[run]
+seed = 3
+[arch]
+hidden = 64
+latent = 16
+[rollout]
+envs = 4
+warmup_steps = 200
+[rollout.pool]
+initial = 2
+capacity = 4
+grow_every = 1000
+[replay.limiter]
+samples_per_insert = 8.0
+min_size = 500
+error_buffer = 20000.0
+[replay]
+snapshot_interval_s = 5
+[learner]
+eval_every_env_steps = 0
+publish_every = 10
+checkpoint_every = 1000000
+[worker]
+publish_every = 64
+resend_after_ms = 1500
+"#;
+
+pub fn write_config(dir: &Path, extra: &str) -> PathBuf {
+    let p = dir.join("test.toml");
+    std::fs::write(&p, format!("{TEST_CONFIG}\n{extra}")).unwrap();
+    p
+}
+
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A running process whose stdout lines arrive on a channel (stderr is inherited).
+pub struct Proc {
+    pub child: Child,
+    pub lines: mpsc::Receiver<String>,
+    pub seen: Vec<String>,
+}
+
+impl Proc {
+    pub fn start(mut cmd: Command) -> Proc {
+        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("starting navrl");
+        let out = child.stdout.take().unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+        Proc { child, lines: rx, seen: vec![] }
+    }
+
+    /// Waits for a stdout line containing every needle.
+    pub fn wait_for(&mut self, needles: &[&str], timeout: Duration) -> String {
+        self.wait_for_nth(needles, 1, timeout)
+    }
+
+    /// Waits until `n` stdout lines so far contain every needle; returns the n-th.
+    pub fn wait_for_nth(&mut self, needles: &[&str], n: usize, timeout: Duration) -> String {
+        let t0 = Instant::now();
+        let hit = |l: &String| needles.iter().all(|x| l.contains(x));
+        loop {
+            if let Some(l) = self.seen.iter().filter(|l| hit(l)).nth(n - 1) {
+                return l.clone();
+            }
+            if t0.elapsed() >= timeout {
+                panic!("fewer than {n} lines with {needles:?} within {timeout:?}; seen: {:#?}", self.seen);
+            }
+            if let Ok(l) = self.lines.recv_timeout(Duration::from_millis(100)) {
+                self.seen.push(l);
+            }
+        }
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: sends a signal to our own child process.
+        unsafe {
+            libc::kill(self.child.id() as i32, sig);
+        }
+    }
+
+    /// Waits for exit (killing after the timeout) and collects the remaining lines.
+    pub fn finish(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let t0 = Instant::now();
+        loop {
+            if let Some(st) = self.child.try_wait().unwrap() {
+                while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(200)) {
+                    self.seen.push(l);
+                }
+                return st;
+            }
+            if t0.elapsed() > timeout {
+                let _ = self.child.kill();
+                panic!("process did not exit within {timeout:?}; seen: {:#?}", self.seen);
+            }
+            while let Ok(l) = self.lines.try_recv() {
+                self.seen.push(l);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// The last stdout line that parses as JSON with `key` equal to `value`.
+    pub fn json(&self, key: &str, value: &str) -> serde_json::Value {
+        self.seen
+            .iter()
+            .rev()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .find(|v| v.get(key).and_then(|x| x.as_str()) == Some(value))
+            .unwrap_or_else(|| panic!("no JSON line with {key} = {value}; seen: {:#?}", self.seen))
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
