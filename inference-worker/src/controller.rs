@@ -20,7 +20,9 @@ pub struct RobotConfig {
     pub stale_ms: u64,
     /// A return closer than this within +-30 degrees ahead stops forward motion (m).
     pub emergency_distance: f32,
-    /// Limits the increments are scaled by (the training robot's, by default).
+    /// Limits the increments are scaled by: the training robot's accelerations, but no
+    /// reverse on a real robot (its scan does not see behind it) and the field test's
+    /// 0.8 m/s top speed.
     pub v_min: f32,
     pub v_max: f32,
     pub w_max: f32,

@@ -72,29 +72,8 @@ impl Message for TransitionBatch {
     fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
         check_id("worker", &self.worker)?;
         let n = self.seq.len();
-        if self.obs_dim as usize != d.obs_dim {
-            return Err(ProtoError::Dims { field: "obs_dim", got: self.obs_dim as usize, want: d.obs_dim });
-        }
-        if self.act_dim as usize != d.act_dim {
-            return Err(ProtoError::Dims { field: "act_dim", got: self.act_dim as usize, want: d.act_dim });
-        }
-        let (o, a) = (d.obs_dim, d.act_dim);
-        len("policy_version", self.policy_version.len(), n)?;
+        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step }.check(n, d)?;
         len("env_slot", self.env_slot.len(), n)?;
-        len("step", self.step.len(), n)?;
-        len("obs", self.obs.len(), n * o)?;
-        len("next_obs", self.next_obs.len(), n * o)?;
-        len("action", self.action.len(), n * a)?;
-        len("prev_action", self.prev_action.len(), n * a)?;
-        len("reward", self.reward.len(), n)?;
-        len("done", self.done.len(), n)?;
-        len("truncated", self.truncated.len(), n)?;
-        if !self.logp.is_empty() {
-            len("logp", self.logp.len(), n)?;
-        }
-        for (f, v) in [("obs", &self.obs), ("next_obs", &self.next_obs), ("action", &self.action), ("prev_action", &self.prev_action), ("reward", &self.reward), ("logp", &self.logp)] {
-            finite(f, v)?;
-        }
         if let Some(i) = self.seq.windows(2).position(|w| w[1] <= w[0]) {
             return Err(ProtoError::Invalid { field: "seq", reason: format!("not strictly increasing at index {}", i + 1) });
         }
@@ -172,29 +151,9 @@ impl SampleBatch {
 impl Message for SampleBatch {
     const KIND: Kind = Kind::SampleBatch;
     fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
-        if self.obs_dim as usize != d.obs_dim {
-            return Err(ProtoError::Dims { field: "obs_dim", got: self.obs_dim as usize, want: d.obs_dim });
-        }
-        if self.act_dim as usize != d.act_dim {
-            return Err(ProtoError::Dims { field: "act_dim", got: self.act_dim as usize, want: d.act_dim });
-        }
         let n = self.reward.len();
-        let (o, a) = (d.obs_dim, d.act_dim);
-        len("obs", self.obs.len(), n * o)?;
-        len("next_obs", self.next_obs.len(), n * o)?;
-        len("action", self.action.len(), n * a)?;
-        len("prev_action", self.prev_action.len(), n * a)?;
-        len("done", self.done.len(), n)?;
-        len("truncated", self.truncated.len(), n)?;
-        len("policy_version", self.policy_version.len(), n)?;
+        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step }.check(n, d)?;
         len("stream", self.stream.len(), n)?;
-        len("step", self.step.len(), n)?;
-        if !self.logp.is_empty() {
-            len("logp", self.logp.len(), n)?;
-        }
-        for (f, v) in [("obs", &self.obs), ("next_obs", &self.next_obs), ("action", &self.action), ("prev_action", &self.prev_action), ("reward", &self.reward), ("logp", &self.logp)] {
-            finite(f, v)?;
-        }
         Ok(())
     }
 }
@@ -377,6 +336,52 @@ impl Message for Command {
     fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
         if !(self.v.is_finite() && self.w.is_finite()) {
             return Err(ProtoError::NonFinite { field: "command", index: 0 });
+        }
+        Ok(())
+    }
+}
+
+/// The per-transition columns that transition and sample batches share, checked the
+/// same way in both: the run's dimensions, one entry (or one row) per transition, and
+/// finite floats.
+struct Columns<'a> {
+    obs_dim: u32,
+    act_dim: u32,
+    obs: &'a F32s,
+    next_obs: &'a F32s,
+    action: &'a F32s,
+    prev_action: &'a F32s,
+    reward: &'a F32s,
+    done: &'a [u8],
+    truncated: &'a [u8],
+    logp: &'a F32s,
+    policy_version: &'a [u64],
+    step: &'a [u32],
+}
+
+impl Columns<'_> {
+    fn check(&self, n: usize, d: &Dims) -> Result<(), ProtoError> {
+        if self.obs_dim as usize != d.obs_dim {
+            return Err(ProtoError::Dims { field: "obs_dim", got: self.obs_dim as usize, want: d.obs_dim });
+        }
+        if self.act_dim as usize != d.act_dim {
+            return Err(ProtoError::Dims { field: "act_dim", got: self.act_dim as usize, want: d.act_dim });
+        }
+        let (o, a) = (d.obs_dim, d.act_dim);
+        len("policy_version", self.policy_version.len(), n)?;
+        len("step", self.step.len(), n)?;
+        len("obs", self.obs.len(), n * o)?;
+        len("next_obs", self.next_obs.len(), n * o)?;
+        len("action", self.action.len(), n * a)?;
+        len("prev_action", self.prev_action.len(), n * a)?;
+        len("reward", self.reward.len(), n)?;
+        len("done", self.done.len(), n)?;
+        len("truncated", self.truncated.len(), n)?;
+        if !self.logp.is_empty() {
+            len("logp", self.logp.len(), n)?;
+        }
+        for (f, v) in [("obs", self.obs), ("next_obs", self.next_obs), ("action", self.action), ("prev_action", self.prev_action), ("reward", self.reward), ("logp", self.logp)] {
+            finite(f, v)?;
         }
         Ok(())
     }

@@ -33,7 +33,7 @@ pub struct RunConfig {
 
 impl Default for RunConfig {
     fn default() -> Self {
-        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 28.0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
+        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 27.0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
     }
 }
 
@@ -87,6 +87,9 @@ impl NavrlConfig {
         pos("ddpg.actor_lr", self.ddpg.actor_lr)?;
         pos("ddpg.critic_lr", self.ddpg.critic_lr)?;
         pos("ddpg.tau", self.ddpg.tau)?;
+        if !(0.0..=1.0).contains(&self.ddpg.deploy_tau) {
+            return Err(format!("`ddpg.deploy_tau` must be in [0, 1], got {}", self.ddpg.deploy_tau));
+        }
         if !(0.0..1.0).contains(&self.ddpg.gamma) {
             return Err(format!("`ddpg.gamma` must be in [0, 1), got {}", self.ddpg.gamma));
         }

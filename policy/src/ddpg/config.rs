@@ -25,10 +25,15 @@ pub struct DdpgConfig {
     /// (tau) of the online ones. DDPG's online actor swings from update to update; its
     /// average is the same policy with the swings smoothed out.
     pub deploy_target: bool,
+    /// With `deploy_target`: when above 0, the deployed encoder and actor are a third,
+    /// slower Polyak average of the online ones at this rate, instead of the target
+    /// networks themselves. tau = 0.005 averages over about 200 updates, while DDPG's
+    /// success rate swings over thousands; 2e-4 averages over about 5,000.
+    pub deploy_tau: f64,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4 }
     }
 }

@@ -47,6 +47,8 @@ pub struct Ddpg<T: Real> {
     pub actor_t: Actor<T>,
     pub critic: Critic<T>,
     pub critic_t: Critic<T>,
+    /// The deployed average (`deploy_tau`), when there is one.
+    pub deployed: Option<(Option<Encoder<T>>, Actor<T>)>,
     pub opt_critic: Adam<T>,
     pub opt_actor: Adam<T>,
     pub normalizer: Normalizer,
@@ -78,6 +80,7 @@ impl<T: Real> Ddpg<T> {
         let critic = Critic::new(f, arch.adim, arch.hidden, &mut rng);
         let e = || DMatrix::zeros(0, 0);
         Ddpg {
+            deployed: (cfg.deploy_target && cfg.deploy_tau > 0.0).then(|| (encoder.clone(), actor.clone())),
             encoder_t: encoder.clone(),
             actor_t: actor.clone(),
             critic_t: critic.clone(),
@@ -269,6 +272,13 @@ impl<T: Real> Ddpg<T> {
         }
         self.actor_t.soft_update_from(&self.actor, tau);
         self.critic_t.soft_update_from(&self.critic, tau);
+        if let Some((enc, actor)) = &mut self.deployed {
+            let tau = T::f(self.cfg.deploy_tau);
+            if let (Some(t), Some(o)) = (enc, &self.encoder) {
+                t.soft_update_from(o, tau);
+            }
+            actor.soft_update_from(&self.actor, tau);
+        }
     }
 
     /// Deterministic actions for a batch of normalised states (columns), given the
@@ -294,6 +304,12 @@ impl<T: Real> Ddpg<T> {
         }
         g.push(("target.", self.actor_t.params()));
         g.push(("target.", self.critic_t.params()));
+        if let Some((enc, actor)) = &self.deployed {
+            if let Some(e) = enc {
+                g.push(("deployed.", e.params()));
+            }
+            g.push(("deployed.", actor.params()));
+        }
         g
     }
 
@@ -309,6 +325,12 @@ impl<T: Real> Ddpg<T> {
         }
         g.push(("target.", self.actor_t.params_mut()));
         g.push(("target.", self.critic_t.params_mut()));
+        if let Some((enc, actor)) = &mut self.deployed {
+            if let Some(e) = enc {
+                g.push(("deployed.", e.params_mut()));
+            }
+            g.push(("deployed.", actor.params_mut()));
+        }
         g
     }
 }

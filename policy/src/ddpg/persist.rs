@@ -25,12 +25,16 @@ pub(crate) fn get_normalizer(b: &Bundle, dim: usize) -> Result<Normalizer, Weigh
 }
 
 impl Ddpg<f32> {
-    /// Normaliser, encoder and actor: all that acting needs (the target copies when
-    /// `deploy_target`, under the same names).
+    /// Normaliser, encoder and actor: all that acting needs (with `deploy_target`, the
+    /// deployed average or the target copies, under the same names).
     pub fn export_policy(&self, version: u64) -> Bundle {
         let mut b = Bundle::new("policy", &self.arch);
         put_normalizer(&mut b, &self.normalizer);
-        let (enc, actor) = if self.cfg.deploy_target { (&self.encoder_t, &self.actor_t) } else { (&self.encoder, &self.actor) };
+        let (enc, actor) = match (&self.deployed, self.cfg.deploy_target) {
+            (Some((e, a)), _) => (e, a),
+            (None, true) => (&self.encoder_t, &self.actor_t),
+            (None, false) => (&self.encoder, &self.actor),
+        };
         if let Some(e) = enc {
             for p in e.params() {
                 b.push_param("", p);
