@@ -115,7 +115,9 @@ struct Buffer {
 fn ddpg_full_solves_the_point_robot() {
     let a = arch(Variant::Full);
     let zd = a.zdim();
-    let mut ddpg = Ddpg::<f32>::new(a.clone(), DdpgConfig { lambda2: 0.01, ..Default::default() }, 1);
+    // deploy_tau 0: evaluate the target networks; the slow deployed average (about 5,000
+    // updates) would lag a run this short by an eighth of its length.
+    let mut ddpg = Ddpg::<f32>::new(a.clone(), DdpgConfig { lambda2: 0.01, deploy_tau: 0.0, ..Default::default() }, 1);
     let mut rng = Pcg64Mcg::seed_from_u64(5);
     let mut buf = Buffer::default();
     let mut env = Point::new(&mut rng);
