@@ -178,10 +178,8 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let upd_cfg = cfg.clone();
     let upd_env = env_steps.clone();
     let upd_round = round.clone();
-    let shared = io.shared.clone();
     let updater = std::thread::Builder::new().name("learner-update".into()).spawn(move || -> anyhow::Result<LearnerCore> {
         update_loop(&mut core, &upd_cfg, &io, batch_rx, &weights_tx, &upd_env, &upd_round, t0)?;
-        let _ = &shared;
         Ok(core)
     })?;
 

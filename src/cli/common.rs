@@ -47,3 +47,18 @@ pub fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 pub fn now_epoch() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
 }
+
+/// The learner's core (fresh, or resumed from `run_dir`) and its I/O: the validation and
+/// test scenarios it evaluates on (none when evaluation is off). Shared by `navrl train`
+/// and `navrl learner`.
+pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path, resume: bool, shared: std::sync::Arc<navrl_learner::service::LearnerShared>) -> anyhow::Result<(navrl_learner::core::LearnerCore, navrl_learner::service::LearnerIo)> {
+    let core = if resume { navrl_learner::service::resume(run_dir, &cfg.arch)? } else { navrl_learner::core::LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
+    let scenarios = |split: navrl_sim::Split| -> anyhow::Result<Vec<_>> {
+        if cfg.learner.eval_every_env_steps == 0 {
+            return Ok(vec![]);
+        }
+        navrl_sim::eval::split_scenarios(split, cfg.learner.eval_scenarios).with_context(|| format!("generating the {} scenarios", split.name()))
+    };
+    let io = navrl_learner::service::LearnerIo { run_dir: run_dir.to_path_buf(), test_scenarios: scenarios(navrl_sim::Split::Test)?, val_scenarios: scenarios(navrl_sim::Split::Val)?, env: cfg.env.clone(), shared };
+    Ok((core, io))
+}

@@ -5,8 +5,7 @@ use super::common::{close_session, now_epoch, open_session, runtime, shutdown_si
 use super::config::NavrlConfig;
 use anyhow::Context;
 use clap::Args;
-use navrl_learner::core::LearnerCore;
-use navrl_learner::{LearnerIo, LearnerShared};
+use navrl_learner::LearnerShared;
 use navrl_proto::{Dims, Keys};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -129,11 +128,8 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
     let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&a.run_dir).with_context(|| format!("creating {}", a.run_dir.display()))?;
     std::fs::write(a.run_dir.join("config.toml"), cfg.to_toml())?;
-    let core = if a.resume { navrl_learner::service::resume(&a.run_dir, &cfg.arch)? } else { LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
-    let test = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Test, cfg.learner.eval_scenarios)? } else { vec![] };
     let shared = Arc::new(LearnerShared::default());
-    let val = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Val, cfg.learner.eval_scenarios)? } else { vec![] };
-    let io = LearnerIo { run_dir: a.run_dir.clone(), test_scenarios: test, val_scenarios: val, env: cfg.env.clone(), shared: shared.clone() };
+    let (core, io) = super::common::learner_parts(&cfg, &a.run_dir, a.resume, shared.clone())?;
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
         let core = navrl_learner::run(s.clone(), cfg.learner.clone(), core, keys, id, io, async move {

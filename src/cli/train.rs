@@ -8,7 +8,7 @@ use super::report;
 use anyhow::Context;
 use clap::Args;
 use navrl_learner::core::LearnerCore;
-use navrl_learner::{LearnerIo, LearnerShared};
+use navrl_learner::LearnerShared;
 use navrl_proto::{decode, Dims, Keys, NetConfig, Stats, WorkerStats};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -228,10 +228,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     let (stop_learner_tx, stop_learner_rx) = tokio::sync::oneshot::channel::<()>();
     let mut sessions = vec![];
     let learner = if roles.learner {
-        let core = if resume { navrl_learner::service::resume(&run_dir, &arch)? } else { LearnerCore::new(arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
-        let test = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Test, cfg.learner.eval_scenarios).context("generating the evaluation scenarios")? } else { vec![] };
-        let val = if cfg.learner.eval_every_env_steps > 0 { navrl_sim::eval::split_scenarios(navrl_sim::Split::Val, cfg.learner.eval_scenarios).context("generating the validation scenarios")? } else { vec![] };
-        let io = LearnerIo { run_dir: run_dir.clone(), test_scenarios: test, val_scenarios: val, env: cfg.env.clone(), shared: shared.clone() };
+        let (core, io) = super::common::learner_parts(&cfg, &run_dir, resume, shared.clone())?;
         let s = open_session(&peer_net).await.context("learner session")?;
         sessions.push(s.clone());
         Some(tokio::spawn(navrl_learner::run(s, cfg.learner.clone(), core, keys.clone(), "learner-0".into(), io, async move {
