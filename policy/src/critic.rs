@@ -14,7 +14,12 @@ pub struct Critic<T: Real> {
 
 impl<T: Real> Critic<T> {
     pub fn new<R: Rng + ?Sized>(latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
-        let body = Mlp::new("critic", &[latent + adim, hidden, hidden, 1], Act::Identity, Init::FanIn, Init::Uniform(3e-3), rng);
+        Self::named("critic", latent, adim, hidden, rng)
+    }
+
+    /// A critic whose parameters are named `<name>.*` (the twin is `critic2`).
+    pub fn named<R: Rng + ?Sized>(name: &str, latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
+        let body = Mlp::new(name, &[latent + adim, hidden, hidden, 1], Act::Identity, Init::FanIn, Init::Uniform(3e-3), rng);
         Critic { body, latent, adim }
     }
 

@@ -67,10 +67,39 @@ impl NoiseState {
     }
 }
 
+/// SplitMix64's finaliser: a well-mixed 64-bit hash of `x`.
+pub fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
+/// A standard normal draw that is a pure function of `key` (Box-Muller on two hashed
+/// uniforms): noise that needs no RNG state to be reproduced.
+pub fn hashed_normal(key: u64) -> f64 {
+    let h1 = splitmix(key);
+    let h2 = splitmix(h1);
+    let u1 = 1.0 - (h1 >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    let u2 = (h2 >> 11) as f64 * (1.0 / (1u64 << 53) as f64);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn hashed_normal_is_standard() {
+        let xs: Vec<f64> = (0..200_000u64).map(hashed_normal).collect();
+        let n = xs.len() as f64;
+        let mean = xs.iter().sum::<f64>() / n;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.02, "mean {mean} var {var}");
+        assert!(xs.iter().all(|x| x.is_finite()));
+        assert_eq!(hashed_normal(42), hashed_normal(42));
+    }
 
     #[test]
     fn schedule_and_ou_correlation() {

@@ -9,7 +9,8 @@
 //! - stats go out on `navrl/<run>/stats/replay/<id>` every `stats_interval_ms` (and
 //!   whenever flow control flips): workers read `accepting` and their origin's
 //!   watermark from them;
-//! - a liveliness token on `navrl/<run>/alive/replay/<id>`.
+//! - a liveliness token on `navrl/<run>/alive/replay/<id>`; workers' tokens are
+//!   watched so that a cluster's hub logs who joins and who leaves (or dies).
 
 use crate::persist::Persistence;
 use crate::state::{Offer, ReplayConfig, ReplayState};
@@ -62,6 +63,7 @@ pub async fn run(
     // subscriber could stall this loop and, through Zenoh's backpressure, the workers.
     let stats_pub = session.declare_publisher(keys.stats("replay", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("replay", &id)).await.map_err(z)?;
+    let workers_alive = session.liveliness().declare_subscriber(keys.alive_role("worker")).history(true).with(FifoChannel::new(256)).await.map_err(z)?;
     tracing::info!("replay server {id} up: table {} x {}, run {}", cfg.table, cfg.capacity, keys.run());
 
     let mut waiting: VecDeque<(Query, SampleRequest, Instant)> = VecDeque::new();
@@ -108,6 +110,15 @@ pub async fn run(
                 };
                 waiting.push_back((query, req, Instant::now()));
                 serve_waiting(&mut state, &mut waiting).await;
+            }
+            r = workers_alive.recv_async() => {
+                let Ok(s) = r else { break };
+                let worker = Keys::last_chunk(s.key_expr().as_str());
+                if s.kind() == zenoh::sample::SampleKind::Put {
+                    tracing::info!("replay: worker {worker} joined");
+                } else {
+                    tracing::warn!("replay: worker {worker} left (liveliness token gone)");
+                }
             }
             _ = flush.tick() => state.flush(),
             _ = stats_tick.tick() => {

@@ -83,6 +83,10 @@ struct LearnerBench {
     /// Product kernel: gemm (default) or nalgebra.
     #[arg(long, default_value = "gemm")]
     gemm: String,
+    /// With the twin critic and target smoothing of the training default; without
+    /// it (the default here) the update is the peer's: one critic, eq. 6 exactly.
+    #[arg(long)]
+    twin: bool,
     #[arg(long)]
     json: bool,
 }
@@ -201,7 +205,8 @@ fn learner(b: LearnerBench) -> Result<()> {
     };
     navrl_policy::linalg::set_kernel(kernel);
     let arch = b.arch.arch()?;
-    let cfg = navrl_policy::DdpgConfig { batch: b.batch, ..Default::default() };
+    let (twin_critic, target_noise) = if b.twin { (true, 0.2) } else { (false, 0.0) };
+    let cfg = navrl_policy::DdpgConfig { batch: b.batch, twin_critic, target_noise, ..Default::default() };
     let mut d = navrl_policy::Ddpg::<f32>::new(arch.clone(), cfg, 0);
     let batch = random_batch(&arch, b.batch, 1);
     for _ in 0..20 {
@@ -220,7 +225,7 @@ fn learner(b: LearnerBench) -> Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "learner", "updates_per_s": (ups * 10.0).round() / 10.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "batch": b.batch, "kernel": b.gemm, "updates": n, "seconds": dt})
+        serde_json::json!({"bench": "learner", "updates_per_s": (ups * 10.0).round() / 10.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "batch": b.batch, "kernel": b.gemm, "twin_critic": b.twin, "updates": n, "seconds": dt})
     );
     Ok(())
 }

@@ -30,10 +30,22 @@ pub struct DdpgConfig {
     /// networks themselves. tau = 0.005 averages over about 200 updates, while DDPG's
     /// success rate swings over thousands; 2e-4 averages over about 5,000.
     pub deploy_tau: f64,
+    /// Clipped double-Q (Fujimoto et al., 2018): a second critic trained on the same
+    /// target, and the TD target of eq. 6 takes the smaller of the two target critics.
+    /// A single critic's overestimation is what the actor climbs; on the navigation
+    /// task it made the policy freeze (success to 0 %) every few million steps.
+    /// `false` is eq. 6 exactly.
+    pub twin_critic: bool,
+    /// Target policy smoothing: clipped Gaussian noise (this scale, in normalised
+    /// action units) on the target action of eq. 6, so that the critic cannot keep a
+    /// narrow peak for the actor to exploit. 0 is eq. 6 exactly.
+    pub target_noise: f64,
+    /// The clip of that noise.
+    pub target_noise_clip: f64,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5 }
     }
 }

@@ -47,6 +47,9 @@ pub struct Ddpg<T: Real> {
     pub actor_t: Actor<T>,
     pub critic: Critic<T>,
     pub critic_t: Critic<T>,
+    /// The twin of clipped double-Q (`twin_critic`) and its target.
+    pub critic2: Option<Critic<T>>,
+    pub critic2_t: Option<Critic<T>>,
     /// The deployed average (`deploy_tau`), when there is one.
     pub deployed: Option<(Option<Encoder<T>>, Actor<T>)>,
     pub opt_critic: Adam<T>,
@@ -65,6 +68,8 @@ pub struct Ddpg<T: Real> {
     z: DMatrix<T>,
     y: DMatrix<T>,
     dq: DMatrix<T>,
+    dq2: DMatrix<T>,
+    a2: DMatrix<T>,
     dz: DMatrix<T>,
     da: DMatrix<T>,
     scratch: Vec<f32>,
@@ -78,8 +83,12 @@ impl<T: Real> Ddpg<T> {
         let encoder = design.encoder.then(|| Encoder::new(arch.zdim(), arch.adim, arch.latent, design.gated, arch.alpha, &mut rng));
         let actor = Actor::new(f, arch.hidden, arch.adim, design.beta, &mut rng);
         let critic = Critic::new(f, arch.adim, arch.hidden, &mut rng);
+        // Drawn last, so the other networks start as they do without a twin.
+        let critic2 = cfg.twin_critic.then(|| Critic::named("critic2", f, arch.adim, arch.hidden, &mut rng));
         let e = || DMatrix::zeros(0, 0);
         Ddpg {
+            critic2_t: critic2.clone(),
+            critic2,
             deployed: (cfg.deploy_target && cfg.deploy_tau > 0.0).then(|| (encoder.clone(), actor.clone())),
             encoder_t: encoder.clone(),
             actor_t: actor.clone(),
@@ -101,6 +110,8 @@ impl<T: Real> Ddpg<T> {
             z: e(),
             y: e(),
             dq: e(),
+            dq2: e(),
+            a2: e(),
             dz: e(),
             da: e(),
             scratch: vec![],
@@ -157,6 +168,9 @@ impl<T: Real> Ddpg<T> {
         let mut st = self.critic_step_grads();
         let clip_norm = {
             let mut ps = self.critic.params_mut();
+            if let Some(c) = &mut self.critic2 {
+                ps.extend(c.params_mut());
+            }
             if let Some(e) = &mut self.encoder {
                 ps.extend(e.params_mut());
             }
@@ -173,25 +187,51 @@ impl<T: Real> Ddpg<T> {
     }
 
     /// TD targets y = r + gamma (1 - done) Q'(z'^, mu'(z'^)) (eq. 6), z'^ from the
-    /// target encoder with a_t as the next step's previous action.
+    /// target encoder with a_t as the next step's previous action. With
+    /// `target_noise` the target action carries clipped noise; with `twin_critic` Q'
+    /// is the smaller of the two target critics.
     fn targets(&mut self) -> &DMatrix<T> {
         let n = self.reward.len();
         let z2 = match &mut self.encoder_t {
             Some(enc) => enc.forward(&self.e2, &self.act),
             None => &self.e2,
         };
-        let a2 = self.actor_t.forward(z2);
-        let q2 = self.critic_t.forward(z2, a2);
+        let mu2 = self.actor_t.forward(z2);
+        ensure(&mut self.a2, mu2.nrows(), mu2.ncols());
+        self.a2.copy_from(mu2);
+        if self.cfg.target_noise > 0.0 {
+            // Noise keyed by (update, element): deterministic, and a resumed learner
+            // draws the same noise without any RNG state in its checkpoint.
+            let (sigma, clip) = (self.cfg.target_noise, self.cfg.target_noise_clip);
+            let key = crate::noise::splitmix(self.updates ^ 0x7461_7267_6574);
+            for (i, a) in self.a2.as_mut_slice().iter_mut().enumerate() {
+                let eps = (sigma * crate::noise::hashed_normal(key.wrapping_add(i as u64))).clamp(-clip, clip);
+                *a = (*a + T::f(eps)).clamp(-T::one(), T::one());
+            }
+        }
+        let q2 = self.critic_t.forward(z2, &self.a2);
         ensure(&mut self.y, 1, n);
         let g = T::f(self.cfg.gamma);
         for k in 0..n {
-            self.y[k] = self.reward[k] + g * self.notdone[k] * q2[k];
+            self.y[k] = q2[k];
+        }
+        if let Some(c2) = &mut self.critic2_t {
+            let q2b = c2.forward(z2, &self.a2);
+            for k in 0..n {
+                if q2b[k] < self.y[k] {
+                    self.y[k] = q2b[k];
+                }
+            }
+        }
+        for k in 0..n {
+            self.y[k] = self.reward[k] + g * self.notdone[k] * self.y[k];
         }
         &self.y
     }
 
-    /// Critic loss L = mean (Q - y)^2 + lambda1 mean ||z^||_1, with its gradients in
-    /// the critic's and the encoder's params. Keeps z^ for the actor step.
+    /// Critic loss L = mean (Q - y)^2 + lambda1 mean ||z^||_1 (plus mean (Q2 - y)^2
+    /// with the twin), with its gradients in the critics' and the encoder's params.
+    /// Keeps z^ for the actor step.
     pub fn critic_step_grads(&mut self) -> UpdateStats {
         self.targets();
         let n = self.reward.len();
@@ -215,12 +255,27 @@ impl<T: Real> Ddpg<T> {
             self.dq[k] = T::f(2.0) * d / nf;
         }
         let zl1 = self.z.as_slice().iter().map(|v| v.abs()).sum::<T>() / nf;
-        let total = loss / nf + l1 * zl1;
         let dinput = self.critic.backward(&self.dq, true);
-        if let Some(enc) = &mut self.encoder {
-            let f = self.z.nrows();
+        let f = self.z.nrows();
+        if self.encoder.is_some() {
             ensure(&mut self.dz, f, n);
             self.dz.copy_from(&dinput.rows(0, f));
+        }
+        if let Some(c2) = &mut self.critic2 {
+            let q2 = c2.forward(&self.z, &self.act);
+            ensure(&mut self.dq2, 1, n);
+            for k in 0..n {
+                let d = q2[k] - self.y[k];
+                loss += d * d;
+                self.dq2[k] = T::f(2.0) * d / nf;
+            }
+            let dinput2 = c2.backward(&self.dq2, true);
+            if self.encoder.is_some() {
+                self.dz += dinput2.rows(0, f);
+            }
+        }
+        let total = loss / nf + l1 * zl1;
+        if let Some(enc) = &mut self.encoder {
             for (d, z) in self.dz.as_mut_slice().iter_mut().zip(self.z.as_slice().iter()) {
                 let s = if *z > T::zero() { T::one() } else if *z < T::zero() { -T::one() } else { T::zero() };
                 *d += l1 * s / nf;
@@ -272,6 +327,9 @@ impl<T: Real> Ddpg<T> {
         }
         self.actor_t.soft_update_from(&self.actor, tau);
         self.critic_t.soft_update_from(&self.critic, tau);
+        if let (Some(t), Some(o)) = (&mut self.critic2_t, &self.critic2) {
+            t.soft_update_from(o, tau);
+        }
         if let Some((enc, actor)) = &mut self.deployed {
             let tau = T::f(self.cfg.deploy_tau);
             if let (Some(t), Some(o)) = (enc, &self.encoder) {
@@ -299,11 +357,17 @@ impl<T: Real> Ddpg<T> {
         }
         g.push(("", self.actor.params()));
         g.push(("", self.critic.params()));
+        if let Some(c) = &self.critic2 {
+            g.push(("", c.params()));
+        }
         if let Some(e) = &self.encoder_t {
             g.push(("target.", e.params()));
         }
         g.push(("target.", self.actor_t.params()));
         g.push(("target.", self.critic_t.params()));
+        if let Some(c) = &self.critic2_t {
+            g.push(("target.", c.params()));
+        }
         if let Some((enc, actor)) = &self.deployed {
             if let Some(e) = enc {
                 g.push(("deployed.", e.params()));
@@ -320,11 +384,17 @@ impl<T: Real> Ddpg<T> {
         }
         g.push(("", self.actor.params_mut()));
         g.push(("", self.critic.params_mut()));
+        if let Some(c) = &mut self.critic2 {
+            g.push(("", c.params_mut()));
+        }
         if let Some(e) = &mut self.encoder_t {
             g.push(("target.", e.params_mut()));
         }
         g.push(("target.", self.actor_t.params_mut()));
         g.push(("target.", self.critic_t.params_mut()));
+        if let Some(c) = &mut self.critic2_t {
+            g.push(("target.", c.params_mut()));
+        }
         if let Some((enc, actor)) = &mut self.deployed {
             if let Some(e) = enc {
                 g.push(("deployed.", e.params_mut()));
@@ -372,13 +442,24 @@ mod tests {
         for v in d.critic.body.layers[2].w.value.iter_mut() {
             *v *= 100.0;
         }
+        if let Some(c) = &mut d.critic2 {
+            for v in c.body.layers[2].w.value.iter_mut() {
+                *v *= 80.0;
+            }
+        }
         d.critic_t.copy_from(&d.critic);
+        if let (Some(t), Some(c)) = (&mut d.critic2_t, &d.critic2) {
+            t.copy_from(c);
+        }
         d.actor_t.copy_from(&d.actor);
     }
 
     fn pick(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
         let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
         if which == "critic" {
+            if let Some(c) = &dd.critic2 {
+                v.extend(c.params());
+            }
             if let Some(e) = &dd.encoder {
                 v.extend(e.params());
             }
@@ -389,6 +470,9 @@ mod tests {
     fn grads(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
         let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
         if which == "critic" {
+            if let Some(c) = &dd.critic2 {
+                v.extend(c.params());
+            }
             if let Some(e) = &dd.encoder {
                 v.extend(e.params());
             }
@@ -404,6 +488,9 @@ mod tests {
                 {
                     let mut ps: Vec<&mut Param<f64>> = if which == "critic" { dd.critic.params_mut() } else { dd.actor.params_mut() };
                     if which == "critic" {
+                        if let Some(c) = &mut dd.critic2 {
+                            ps.extend(c.params_mut());
+                        }
                         if let Some(e) = &mut dd.encoder {
                             ps.extend(e.params_mut());
                         }
@@ -419,9 +506,12 @@ mod tests {
 
     #[test]
     fn full_losses_match_finite_differences() {
-        for variant in [Variant::Full, Variant::NoDr, Variant::NoGate, Variant::NoSmooth] {
+        let single = DdpgConfig { lambda1: 0.05, lambda2: 0.3, twin_critic: false, target_noise: 0.0, ..Default::default() };
+        let twin = DdpgConfig { lambda1: 0.05, lambda2: 0.3, ..Default::default() };
+        let cases = [Variant::Full, Variant::NoDr, Variant::NoGate, Variant::NoSmooth].into_iter().flat_map(|v| [(v, single.clone()), (v, twin.clone())]);
+        for (variant, cfg) in cases {
             let arch = small(variant);
-            let mut d = Ddpg::<f64>::new(arch.clone(), DdpgConfig { lambda1: 0.05, lambda2: 0.3, ..Default::default() }, 3);
+            let mut d = Ddpg::<f64>::new(arch.clone(), cfg, 3);
             sharpen(&mut d);
             let b = batch(&arch, 9, 4);
             d.load_batch(&b);
@@ -434,16 +524,55 @@ mod tests {
                 let z = match &mut dd.encoder { Some(e) => e.forward(&dd.e, &dd.aprev).clone(), None => dd.e.clone() };
                 let q = dd.critic.forward(&z, &dd.act).clone();
                 let n = q.len() as f64;
-                q.iter().zip(dd.y.iter()).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n + dd.cfg.lambda1 * z.iter().map(|v| v.abs()).sum::<f64>() / n
+                let mut l = q.iter().zip(dd.y.iter()).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n;
+                if let Some(c) = &mut dd.critic2 {
+                    let q2 = c.forward(&z, &dd.act).clone();
+                    l += q2.iter().zip(dd.y.iter()).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n;
+                }
+                l + dd.cfg.lambda1 * z.iter().map(|v| v.abs()).sum::<f64>() / n
             };
             assert!((critic_loss(&mut d.clone()) - exact(&mut d.clone())).abs() < 1e-4 * (1.0 + st.critic_loss.abs() as f64));
             let err = check_group(&d, "critic", &exact);
-            assert!(err < 1e-5, "{variant:?} critic+encoder loss gradient error {err}");
+            assert!(err < 1e-5, "{variant:?} twin {} critic+encoder loss gradient error {err}", d.cfg.twin_critic);
             d.actor_step_grads();
             let actor_exact = |dd: &mut Ddpg<f64>| dd.actor_step_grads().0;
             let err = check_group(&d, "actor", &actor_exact);
             assert!(err < 1e-5, "{variant:?} actor loss gradient error {err}");
         }
+    }
+
+    #[test]
+    fn twin_target_is_the_smaller_critic_and_noise_is_clipped() {
+        let arch = small(Variant::Full);
+        let b = batch(&arch, 12, 8);
+        let plain = DdpgConfig { target_noise: 0.0, ..Default::default() };
+        let mut d = Ddpg::<f64>::new(arch.clone(), plain.clone(), 2);
+        sharpen(&mut d);
+        d.learn_normalizer = false;
+        d.load_batch(&b);
+        let y = d.targets().clone();
+        // The same learner with either target critic alone.
+        let mut one = d.clone();
+        one.critic2_t = None;
+        let y1 = one.targets().clone();
+        let mut other = d.clone();
+        other.critic_t = other.critic2_t.clone().unwrap();
+        other.critic2_t = None;
+        let y2 = other.targets().clone();
+        for k in 0..12 {
+            assert_eq!(y[k], y1[k].min(y2[k]), "column {k}");
+        }
+        assert!((0..12).any(|k| y1[k] != y2[k]), "the twins start different");
+        // Noise moves the target action by at most the clip, within the bounds.
+        let mut noisy = d.clone();
+        noisy.cfg.target_noise = 10.0;
+        noisy.cfg.target_noise_clip = 0.05;
+        noisy.targets();
+        let mut clean = d.clone();
+        clean.targets();
+        let moved = (&noisy.a2 - &clean.a2).abs().max();
+        assert!(moved > 0.0 && moved <= 0.05 + 1e-12, "{moved}");
+        assert!(noisy.a2.iter().all(|a| a.abs() <= 1.0));
     }
 
     #[test]

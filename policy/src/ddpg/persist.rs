@@ -95,6 +95,9 @@ impl Ddpg<f32> {
         // Shapes of the moments follow the optimisers' parameter order.
         let critic_shapes: Vec<(usize, usize)> = {
             let mut v: Vec<(usize, usize)> = d.critic.params().iter().map(|p| p.value.shape()).collect();
+            if let Some(c) = &d.critic2 {
+                v.extend(c.params().iter().map(|p| p.value.shape()));
+            }
             if let Some(e) = &d.encoder {
                 v.extend(e.params().iter().map(|p| p.value.shape()));
             }
