@@ -64,7 +64,11 @@ impl Real for f64 {
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let n = (x * std::f32::consts::LOG2_E).round_ties_even();
+    // Round to nearest even by adding and removing 1.5 * 2^23 (exact for |y| < 2^22):
+    // `round_ties_even` is a call to libm's rintf on the x86-64 baseline (no SSE4.1),
+    // which kept this loop from vectorising and cost 11 % of an update at H = 64.
+    const SHIFT: f32 = 12_582_912.0;
+    let n = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
     // Cody-Waite split of ln 2 keeps r accurate.
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
@@ -84,5 +88,9 @@ mod tests {
             x += 0.0137;
         }
         assert!(worst < 5e-7, "relative error {worst}");
+        for y in [-126.5f32, -2.5, -1.5, -0.5, 0.49999997, 0.5, 1.5, 2.5, 127.5] {
+            let n = (y + 12_582_912.0) - 12_582_912.0;
+            assert_eq!(n, y.round_ties_even(), "{y}");
+        }
     }
 }

@@ -93,7 +93,11 @@ fn config() -> impl bincode::config::Config {
 
 /// Header + body.
 pub fn encode<M: Message>(m: &M) -> Vec<u8> {
-    let mut out = Vec::with_capacity(256);
+    // A sizing pass first (float arrays cost one add each): growing a Vec to a 158 KB
+    // sample batch would copy it about ten times over.
+    let mut size = bincode::enc::write::SizeWriter::default();
+    bincode::encode_into_writer(m, &mut size, config()).expect("sizing cannot fail");
+    let mut out = Vec::with_capacity(HEADER + size.bytes_written);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
     out.push(M::KIND as u8);
