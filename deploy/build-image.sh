@@ -5,7 +5,7 @@ set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/.." && pwd)"
 tag="${1:-navrl:latest}"
-bin="$root/target/release/navrl"
+bin="${CARGO_TARGET_DIR:-$root/target}/release/navrl"
 [ -x "$bin" ] || (cd "$root" && cargo build --release)
 stage="$(mktemp -d)"
 trap 'rm -rf "$stage"' EXIT
