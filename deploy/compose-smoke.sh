@@ -26,7 +26,7 @@ echo "compose: up with $workers workers for ${secs}s (project $project)"
 compose up -d --scale worker="$workers"
 sleep "$secs"
 
-victim="$(compose ps -q worker | head -1)"
+victim="$(compose ps -q worker | sed -n 1p)"   # sed reads it all: no SIGPIPE under pipefail
 echo "compose: SIGKILL worker ${victim:0:12}"
 docker kill -s KILL "$victim" >/dev/null
 sleep 5
