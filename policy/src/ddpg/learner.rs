@@ -121,6 +121,34 @@ impl<T: Real> Ddpg<T> {
         }
     }
 
+    /// What the critic's optimiser trains, in its fixed order: critic, twin, encoder.
+    pub fn critic_group(&self) -> Vec<&Param<T>> {
+        let mut ps = self.critic.params();
+        if let Some(c) = &self.critic2 {
+            ps.extend(c.params());
+        }
+        if let Some(e) = &self.encoder {
+            ps.extend(e.params());
+        }
+        ps
+    }
+
+    pub fn critic_group_mut(&mut self) -> Vec<&mut Param<T>> {
+        Self::critic_group_of(&mut self.critic, &mut self.critic2, &mut self.encoder)
+    }
+
+    /// The same over the fields, so that the optimiser (another field) can borrow too.
+    fn critic_group_of<'a>(critic: &'a mut Critic<T>, twin: &'a mut Option<Critic<T>>, encoder: &'a mut Option<Encoder<T>>) -> Vec<&'a mut Param<T>> {
+        let mut ps = critic.params_mut();
+        if let Some(c) = twin {
+            ps.extend(c.params_mut());
+        }
+        if let Some(e) = encoder {
+            ps.extend(e.params_mut());
+        }
+        ps
+    }
+
     /// lambda2 as the variant applies it.
     fn lambda2(&self) -> T {
         if self.design.smooth { T::f(self.cfg.lambda2) } else { T::zero() }
@@ -167,13 +195,7 @@ impl<T: Real> Ddpg<T> {
         self.load_batch(b);
         let mut st = self.critic_step_grads();
         let clip_norm = {
-            let mut ps = self.critic.params_mut();
-            if let Some(c) = &mut self.critic2 {
-                ps.extend(c.params_mut());
-            }
-            if let Some(e) = &mut self.encoder {
-                ps.extend(e.params_mut());
-            }
+            let ps = Self::critic_group_of(&mut self.critic, &mut self.critic2, &mut self.encoder);
             self.opt_critic.step(ps)
         };
         st.critic_grad_norm = clip_norm.to_f32();
@@ -454,30 +476,16 @@ mod tests {
         d.actor_t.copy_from(&d.actor);
     }
 
+    fn group<'a>(dd: &'a Ddpg<f64>, which: &str) -> Vec<&'a Param<f64>> {
+        if which == "critic" { dd.critic_group() } else { dd.actor.params() }
+    }
+
     fn pick(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
-        let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
-        if which == "critic" {
-            if let Some(c) = &dd.critic2 {
-                v.extend(c.params());
-            }
-            if let Some(e) = &dd.encoder {
-                v.extend(e.params());
-            }
-        }
-        v.iter().map(|p| p.value.clone()).collect()
+        group(dd, which).iter().map(|p| p.value.clone()).collect()
     }
 
     fn grads(dd: &Ddpg<f64>, which: &str) -> Vec<DMatrix<f64>> {
-        let mut v: Vec<&Param<f64>> = if which == "critic" { dd.critic.params() } else { dd.actor.params() };
-        if which == "critic" {
-            if let Some(c) = &dd.critic2 {
-                v.extend(c.params());
-            }
-            if let Some(e) = &dd.encoder {
-                v.extend(e.params());
-            }
-        }
-        v.iter().map(|p| p.grad.clone()).collect()
+        group(dd, which).iter().map(|p| p.grad.clone()).collect()
     }
 
     fn check_group(d: &Ddpg<f64>, which: &str, loss: &dyn Fn(&mut Ddpg<f64>) -> f64) -> f64 {
@@ -486,15 +494,7 @@ mod tests {
             let num = numeric(v, 1e-6, |x| {
                 let mut dd = d.clone();
                 {
-                    let mut ps: Vec<&mut Param<f64>> = if which == "critic" { dd.critic.params_mut() } else { dd.actor.params_mut() };
-                    if which == "critic" {
-                        if let Some(c) = &mut dd.critic2 {
-                            ps.extend(c.params_mut());
-                        }
-                        if let Some(e) = &mut dd.encoder {
-                            ps.extend(e.params_mut());
-                        }
-                    }
+                    let mut ps: Vec<&mut Param<f64>> = if which == "critic" { dd.critic_group_mut() } else { dd.actor.params_mut() };
                     ps[k].value.copy_from(x);
                 }
                 loss(&mut dd)

@@ -93,16 +93,7 @@ impl Ddpg<f32> {
             }
         }
         // Shapes of the moments follow the optimisers' parameter order.
-        let critic_shapes: Vec<(usize, usize)> = {
-            let mut v: Vec<(usize, usize)> = d.critic.params().iter().map(|p| p.value.shape()).collect();
-            if let Some(c) = &d.critic2 {
-                v.extend(c.params().iter().map(|p| p.value.shape()));
-            }
-            if let Some(e) = &d.encoder {
-                v.extend(e.params().iter().map(|p| p.value.shape()));
-            }
-            v
-        };
+        let critic_shapes: Vec<(usize, usize)> = d.critic_group().iter().map(|p| p.value.shape()).collect();
         let actor_shapes: Vec<(usize, usize)> = d.actor.params().iter().map(|p| p.value.shape()).collect();
         for (name, opt, shapes) in [("critic", &mut d.opt_critic, critic_shapes), ("actor", &mut d.opt_actor, actor_shapes)] {
             opt.t = b.meta.get(&format!("navrl.adam.{name}.t")).and_then(|v| v.parse().ok()).ok_or(WeightsError::MissingMeta("navrl.adam.*.t"))?;
