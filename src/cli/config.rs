@@ -84,18 +84,7 @@ impl NavrlConfig {
         if self.arch.latent == 0 || self.arch.hidden == 0 {
             return Err("`arch.latent` and `arch.hidden` must be at least 1".into());
         }
-        pos("ddpg.actor_lr", self.ddpg.actor_lr)?;
-        pos("ddpg.critic_lr", self.ddpg.critic_lr)?;
-        pos("ddpg.tau", self.ddpg.tau)?;
-        if !(0.0..=1.0).contains(&self.ddpg.deploy_tau) {
-            return Err(format!("`ddpg.deploy_tau` must be in [0, 1], got {}", self.ddpg.deploy_tau));
-        }
-        if !(0.0..1.0).contains(&self.ddpg.gamma) {
-            return Err(format!("`ddpg.gamma` must be in [0, 1), got {}", self.ddpg.gamma));
-        }
-        if self.ddpg.batch == 0 || self.ddpg.batch > 65_536 {
-            return Err(format!("`ddpg.batch` must be in 1..=65536, got {}", self.ddpg.batch));
-        }
+        self.ddpg.validate()?;
         pos("ppo.lr", self.ppo.lr)?;
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
             return Err(format!("`ppo.rollout` must be in 1..=65536, got {}", self.ppo.rollout));
@@ -147,6 +136,7 @@ mod tests {
     fn bad_configs_name_the_key() {
         for (text, key) in [
             ("[ddpg]\ngamma = 1.5\n", "ddpg.gamma"),
+            ("[ddpg]\ntarget_noise_clip = -0.5\n", "ddpg.target_noise_clip"),
             ("[run]\nworkers = 0\n", "run.workers"),
             ("[run]\nname = \"a/b\"\n", "run.name"),
             ("[replay]\ntable = \"stack\"\n", "replay.table"),

@@ -49,3 +49,54 @@ impl Default for DdpgConfig {
         DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5 }
     }
 }
+
+impl DdpgConfig {
+    /// Every value the update relies on, checked once where a config enters (a config
+    /// file, a checkpoint): the error names the key as `ddpg.<field>`. A negative noise
+    /// clip, say, would otherwise panic inside `clamp` at the first update.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |k: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("`ddpg.{k}` must be positive, got {v}")) };
+        let nonneg = |k: &str, v: f64| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(format!("`ddpg.{k}` must be >= 0, got {v}")) };
+        pos("actor_lr", self.actor_lr)?;
+        pos("critic_lr", self.critic_lr)?;
+        pos("tau", self.tau)?;
+        if !(0.0..=1.0).contains(&self.deploy_tau) {
+            return Err(format!("`ddpg.deploy_tau` must be in [0, 1], got {}", self.deploy_tau));
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return Err(format!("`ddpg.gamma` must be in [0, 1), got {}", self.gamma));
+        }
+        if self.batch == 0 || self.batch > 65_536 {
+            return Err(format!("`ddpg.batch` must be in 1..=65536, got {}", self.batch));
+        }
+        nonneg("lambda1", self.lambda1)?;
+        nonneg("lambda2", self.lambda2)?;
+        if let Some(c) = self.grad_clip {
+            pos("grad_clip", c)?;
+        }
+        nonneg("target_noise", self.target_noise)?;
+        nonneg("target_noise_clip", self.target_noise_clip)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validate_names_the_bad_key() {
+        assert_eq!(DdpgConfig::default().validate(), Ok(()));
+        let bad = [
+            (DdpgConfig { target_noise_clip: -0.5, ..Default::default() }, "ddpg.target_noise_clip"),
+            (DdpgConfig { target_noise: f64::NAN, ..Default::default() }, "ddpg.target_noise"),
+            (DdpgConfig { deploy_tau: 2.0, ..Default::default() }, "ddpg.deploy_tau"),
+            (DdpgConfig { grad_clip: Some(0.0), ..Default::default() }, "ddpg.grad_clip"),
+            (DdpgConfig { batch: 0, ..Default::default() }, "ddpg.batch"),
+        ];
+        for (c, key) in bad {
+            let e = c.validate().unwrap_err();
+            assert!(e.contains(key), "{key}: {e}");
+        }
+    }
+}

@@ -84,6 +84,7 @@ impl Ddpg<f32> {
         let arch = b.arch(Some(expect))?;
         let cfg: DdpgConfig = serde_json::from_str(b.meta.get("navrl.ddpg").ok_or(WeightsError::MissingMeta("navrl.ddpg"))?)
             .map_err(|e| WeightsError::Format(format!("ddpg config: {e}")))?;
+        cfg.validate().map_err(|e| WeightsError::Format(format!("ddpg config: {e}")))?;
         let mut d = Ddpg::<f32>::new(arch.clone(), cfg, 0);
         d.normalizer = get_normalizer(b, arch.obs.state_dim())?;
         d.updates = b.meta.get("navrl.updates").and_then(|v| v.parse().ok()).ok_or(WeightsError::MissingMeta("navrl.updates"))?;
