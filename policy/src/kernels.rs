@@ -176,53 +176,195 @@ pub fn gemv<T: Real>(y: &mut [T], alpha: T, a: &[T], rows: usize, ta: bool, x: &
     gemv_imp::<T, Unfused>(y, alpha, a, rows, ta, x, beta)
 }
 
-/// y = alpha y + beta A x, column-major A (rows x x.len()), f32 on AVX-512: rows are
-/// taken in tiles of 128 held in eight registers across all columns, so that A is
-/// read once and y touched once per tile (the batch-1 decision is this product).
+/// y = alpha y + beta A x, column-major A (rows x x.len()), f32 on AVX-512.
+///
+/// Rows are taken in tiles of 8 vectors (128 rows) held in registers across all
+/// columns, so that A is read once and y touched once per tile (the batch-1 decision
+/// is this product, and A streams from L2). Loads are aligned to the 64-byte line:
+/// a weight matrix from the allocator is usually 16 bytes off, and split-line loads
+/// made the 256 x 256 layer 1.8x slower (3.7 vs 2.05 us). When `rows` is a multiple
+/// of 16 every column has the same misalignment `m`, so the vectors are shifted by
+/// `m` rows, with the first and last masked. Within a lane the sum still runs over
+/// the columns in order: the result does not depend on the alignment.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn avx512_gemv_f32(y: &mut [f32], alpha: f32, a: &[f32], rows: usize, x: &[f32], beta: f32) {
     use std::arch::x86_64::*;
-    let cols = x.len();
+    if rows == 0 {
+        return;
+    }
+    if matches!(rows, 1 | 2 | 4 | 8) {
+        return narrow_gemv(y, alpha, a, rows, x, beta);
+    }
     let ap = a.as_ptr();
     let yp = y.as_mut_ptr();
     let (va, vb) = (_mm512_set1_ps(alpha), _mm512_set1_ps(beta));
-    let finish = |acc: __m512, at: usize| {
-        // SAFETY: callers pass tiles inside y.
+    // Lane l of vector j holds row 16 j - shift + l.
+    let shift = if rows % 16 == 0 { (ap as usize / 4) % 16 } else { 0 };
+    let full = rows - rows % 16;
+    let nvec = full / 16 + (shift > 0) as usize;
+    let mask = |j: usize| -> __mmask16 {
+        let mut k: u32 = 0xffff;
+        if j == 0 {
+            k &= 0xffff << shift;
+        }
+        if shift > 0 && j == nvec - 1 {
+            k &= (1 << shift) - 1;
+        }
+        k as __mmask16
+    };
+    // Row offset of vector j (one before the rows when shifted: only masked lanes).
+    let at = |j: usize| (16 * j) as isize - shift as isize;
+    let finish = |acc: __m512, j: usize| {
+        let (k, p) = (mask(j), yp.wrapping_offset(at(j)));
+        // SAFETY: the mask keeps every touched lane inside y.
         unsafe {
-            let old = if alpha == 0.0 { _mm512_setzero_ps() } else { _mm512_mul_ps(va, _mm512_loadu_ps(yp.add(at))) };
-            _mm512_storeu_ps(yp.add(at), _mm512_fmadd_ps(acc, vb, old));
+            let old = if alpha == 0.0 { _mm512_setzero_ps() } else { _mm512_mul_ps(va, _mm512_maskz_loadu_ps(k, p)) };
+            _mm512_mask_storeu_ps(p, k, _mm512_fmadd_ps(acc, vb, old));
         }
     };
-    let mut r = 0;
-    while r + 128 <= rows {
-        let mut acc = [_mm512_setzero_ps(); 8];
-        for (k, xk) in x.iter().enumerate() {
-            let xv = _mm512_set1_ps(*xk);
-            let p = ap.add(k * rows + r);
+    // Tiles of at most 10 vectors, evened out (17 shifted vectors go 9 + 8: a lone
+    // last vector would be one FMA chain, latency-bound).
+    let tiles = nvec.div_ceil(10);
+    let mut j = 0;
+    for t in 0..tiles {
+        let n = nvec / tiles + (t < nvec % tiles) as usize;
+        match n {
+            1 => tile::<1, 4>(ap, rows, x, j, &mask, &at, &finish),
+            2 => tile::<2, 4>(ap, rows, x, j, &mask, &at, &finish),
+            3 => tile::<3, 4>(ap, rows, x, j, &mask, &at, &finish),
+            4 => tile::<4, 2>(ap, rows, x, j, &mask, &at, &finish),
+            5 => tile::<5, 2>(ap, rows, x, j, &mask, &at, &finish),
+            6 => tile::<6, 2>(ap, rows, x, j, &mask, &at, &finish),
+            7 => tile::<7, 2>(ap, rows, x, j, &mask, &at, &finish),
+            8 => tile::<8, 1>(ap, rows, x, j, &mask, &at, &finish),
+            9 => tile::<9, 1>(ap, rows, x, j, &mask, &at, &finish),
+            _ => tile::<10, 1>(ap, rows, x, j, &mask, &at, &finish),
+        }
+        j += n;
+    }
+    let rest = rows - full;
+    if rest > 0 {
+        // The last rows % 16 rows (the 2-row output layer): one masked vector per
+        // column, four partial sums over the columns to hide the FMA latency.
+        let k = ((1u32 << rest) - 1) as __mmask16;
+        let mut acc = [_mm512_setzero_ps(); 4];
+        let col = |c: usize| _mm512_maskz_loadu_ps(k, ap.add(c * rows + full));
+        let quads = x.chunks_exact(4);
+        let tail = quads.remainder();
+        for (q, xq) in quads.enumerate() {
             for (t, acc_t) in acc.iter_mut().enumerate() {
-                *acc_t = _mm512_fmadd_ps(_mm512_loadu_ps(p.add(16 * t)), xv, *acc_t);
+                *acc_t = _mm512_fmadd_ps(col(4 * q + t), _mm512_set1_ps(xq[t]), *acc_t);
             }
         }
-        for (t, acc_t) in acc.iter().enumerate() {
-            finish(*acc_t, r + 16 * t);
+        for (t, xc) in tail.iter().enumerate() {
+            acc[t] = _mm512_fmadd_ps(col(x.len() - tail.len() + t), _mm512_set1_ps(*xc), acc[t]);
         }
-        r += 128;
+        let s = _mm512_add_ps(_mm512_add_ps(acc[0], acc[1]), _mm512_add_ps(acc[2], acc[3]));
+        let p = yp.add(full);
+        let old = if alpha == 0.0 { _mm512_setzero_ps() } else { _mm512_mul_ps(va, _mm512_maskz_loadu_ps(k, p)) };
+        _mm512_mask_storeu_ps(p, k, _mm512_fmadd_ps(s, vb, old));
     }
-    while r + 16 <= rows {
-        let mut acc = _mm512_setzero_ps();
-        for (k, xk) in x.iter().enumerate() {
-            acc = _mm512_fmadd_ps(_mm512_loadu_ps(ap.add(k * rows + r)), _mm512_set1_ps(*xk), acc);
+}
+
+/// The same product for 1, 2, 4 or 8 rows (the actor's output layers): A is read
+/// as one flat run of 16-float vectors, each covering 16 / rows whole columns, and
+/// multiplied by x spread to match (lane l takes x[l / rows]); lanes l and l + rows
+/// belong to the same row and are added at the end. Per-column vectors would load
+/// mostly masked-off lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn narrow_gemv(y: &mut [f32], alpha: f32, a: &[f32], rows: usize, x: &[f32], beta: f32) {
+    use std::arch::x86_64::*;
+    let per = 16 / rows;
+    let iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    let idx = _mm512_srlv_epi32(iota, _mm512_set1_epi32(rows.trailing_zeros() as i32));
+    let lanes = |n: usize| ((1u32 << n.min(16)) - 1) as __mmask16;
+    let chunk = |c: usize| {
+        // SAFETY: the masks keep the loads inside A (rows * cols floats) and x.
+        unsafe {
+            let col = c * per;
+            let xs = _mm512_maskz_loadu_ps(lanes(x.len() - col), x.as_ptr().add(col));
+            let av = _mm512_maskz_loadu_ps(lanes(a.len() - 16 * c), a.as_ptr().add(16 * c));
+            (av, _mm512_permutexvar_ps(idx, xs))
         }
-        finish(acc, r);
-        r += 16;
+    };
+    let chunks = a.len().div_ceil(16);
+    let mut acc = [_mm512_setzero_ps(); 4];
+    let whole = chunks - chunks % 4;
+    for c in (0..whole).step_by(4) {
+        for (t, acc_t) in acc.iter_mut().enumerate() {
+            let (av, xv) = chunk(c + t);
+            *acc_t = _mm512_fmadd_ps(av, xv, *acc_t);
+        }
     }
-    for i in r..rows {
-        let mut s = 0.0f32;
-        for k in 0..cols {
-            s = (*ap.add(k * rows + i)).mul_add(x[k], s);
+    for (t, c) in (whole..chunks).enumerate() {
+        let (av, xv) = chunk(c);
+        acc[t] = _mm512_fmadd_ps(av, xv, acc[t]);
+    }
+    let mut lanes_out = [0.0f32; 16];
+    _mm512_storeu_ps(lanes_out.as_mut_ptr(), _mm512_add_ps(_mm512_add_ps(acc[0], acc[1]), _mm512_add_ps(acc[2], acc[3])));
+    for (i, yi) in y.iter_mut().enumerate().take(rows) {
+        let dot: f32 = lanes_out.iter().skip(i).step_by(rows).sum();
+        *yi = if alpha == 0.0 { beta * dot } else { alpha * *yi + beta * dot };
+    }
+}
+
+/// N vectors of rows, starting at vector j, summed over all columns of A and
+/// handed to `finish`. Narrow tiles keep S sets of partial sums over interleaved
+/// columns: one chain of dependent FMAs per register would be latency-bound (the
+/// encoder's 32-row products).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn tile<const N: usize, const S: usize>(
+    ap: *const f32,
+    rows: usize,
+    x: &[f32],
+    j: usize,
+    mask: &impl Fn(usize) -> std::arch::x86_64::__mmask16,
+    at: &impl Fn(usize) -> isize,
+    finish: &impl Fn(std::arch::x86_64::__m512, usize),
+) {
+    use std::arch::x86_64::*;
+    // Only the column's first and last vectors are partial: two masks, so that the
+    // compiler keeps them in mask registers.
+    let (m0, m1) = (mask(j), mask(j + N - 1));
+    let mut acc = [[_mm512_setzero_ps(); N]; S];
+    let column = |acc: &mut [__m512; N], k: usize| {
+        let xv = _mm512_set1_ps(x[k]);
+        let p = ap.wrapping_add(k * rows).wrapping_offset(at(j));
+        for (t, acc_t) in acc.iter_mut().enumerate() {
+            let q = p.wrapping_add(16 * t);
+            // SAFETY: the masks keep every loaded lane inside A (see the caller);
+            // interior vectors lie wholly inside it.
+            let v = unsafe {
+                if t == 0 {
+                    _mm512_maskz_loadu_ps(m0, q)
+                } else if t == N - 1 {
+                    _mm512_maskz_loadu_ps(m1, q)
+                } else {
+                    _mm512_loadu_ps(q)
+                }
+            };
+            *acc_t = _mm512_fmadd_ps(v, xv, *acc_t);
         }
-        *yp.add(i) = if alpha == 0.0 { beta * s } else { alpha * *yp.add(i) + beta * s };
+    };
+    let whole = x.len() - x.len() % S;
+    for k in (0..whole).step_by(S) {
+        for (s, acc_s) in acc.iter_mut().enumerate() {
+            column(acc_s, k + s);
+        }
+    }
+    for (s, k) in (whole..x.len()).enumerate() {
+        column(&mut acc[s], k);
+    }
+    for t in 0..N {
+        let mut sum = acc[0][t];
+        for acc_s in &acc[1..] {
+            sum = _mm512_add_ps(sum, acc_s[t]);
+        }
+        finish(sum, j + t);
     }
 }
 
@@ -294,4 +436,34 @@ pub fn sum_sq<T: Real>(x: &[T]) -> T {
         }
     }
     acc.iter().copied().sum::<T>() + rest.iter().map(|v| *v * *v).sum::<T>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The f32 matrix-vector product at every misalignment, for the row counts the
+    /// networks use and the awkward ones, against an f64 reference.
+    #[test]
+    fn gemv_f32_matches_reference_at_every_alignment() {
+        for rows in [1usize, 2, 4, 5, 8, 16, 17, 32, 48, 130, 144, 256] {
+            for cols in [1usize, 3, 8, 9, 72, 255, 256] {
+                let big: Vec<f32> = (0..rows * cols + 16).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
+                let x: Vec<f32> = (0..cols).map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.25).collect();
+                for off in 0..16 {
+                    let a = &big[off..off + rows * cols];
+                    for (alpha, beta) in [(0.0f32, 1.0f32), (1.0, 1.0), (0.5, -2.0)] {
+                        let y0: Vec<f32> = (0..rows).map(|i| i as f32 * 0.5 - 1.0).collect();
+                        let mut y = if alpha == 0.0 { vec![f32::NAN; rows] } else { y0.clone() };
+                        gemv(&mut y, alpha, a, rows, false, &x, beta);
+                        for i in 0..rows {
+                            let dot: f64 = (0..cols).map(|k| a[k * rows + i] as f64 * x[k] as f64).sum();
+                            let want = if alpha == 0.0 { beta as f64 * dot } else { alpha as f64 * y0[i] as f64 + beta as f64 * dot };
+                            assert!((y[i] as f64 - want).abs() < 1e-4 * (1.0 + want.abs()), "rows {rows} cols {cols} off {off} alpha {alpha}: y[{i}] {} vs {want}", y[i]);
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
