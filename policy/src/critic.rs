@@ -37,6 +37,18 @@ impl<T: Real> Critic<T> {
     pub fn backward(&mut self, dq: &DMatrix<T>, weight_grads: bool) -> &DMatrix<T> {
         self.body.backward(dq, weight_grads)
     }
+
+    /// dL/da alone (adim x B), no weight gradients: the actor's step.
+    pub fn action_grad(&mut self, dq: &DMatrix<T>) -> &DMatrix<T> {
+        self.body.backward_rows(dq, false, self.latent, self.adim)
+    }
+
+    /// Weight gradients, and dL/dz^ (latent x B) when `latent_grad`: the critic's step
+    /// (without an encoder z is data, and needs none).
+    pub fn backward_latent(&mut self, dq: &DMatrix<T>, latent_grad: bool) -> &DMatrix<T> {
+        let rows = if latent_grad { self.latent } else { 0 };
+        self.body.backward_rows(dq, true, 0, rows)
+    }
 }
 
 impl<T: Real> Params<T> for Critic<T> {
@@ -74,6 +86,13 @@ mod tests {
         let mut cc = c.clone();
         let num_a = numeric(&a, 1e-6, |aa| cc.forward(&z, aa).component_mul(&w).sum());
         assert!(max_rel_err(&dx.rows(3, 2).into_owned(), &num_a) < 1e-5);
+        assert!(max_rel_err(c.action_grad(&w), &dx.rows(3, 2).into_owned()) < 1e-12);
+        let mut whole = c.clone();
+        whole.backward(&w, true);
+        assert!(max_rel_err(c.backward_latent(&w, true), &dx.rows(0, 3).into_owned()) < 1e-12);
+        for (p, q) in c.params().iter().zip(whole.params()) {
+            assert_eq!(p.grad, q.grad, "{}", p.name);
+        }
         let num_z = numeric(&z, 1e-6, |zz| cc.forward(zz, &a).component_mul(&w).sum());
         assert!(max_rel_err(&dx.rows(0, 3).into_owned(), &num_z) < 1e-5);
     }

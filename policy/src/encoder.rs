@@ -96,24 +96,15 @@ impl<T: Real> Encoder<T> {
         self.norm.backward(dz, &mut self.du);
         // Residual branch: dr = alpha du.
         ensure(&mut self.d1, self.du.nrows(), self.du.ncols());
-        for (d, u) in self.d1.as_mut_slice().iter_mut().zip(self.du.as_slice().iter()) {
-            *d = self.alpha * *u;
-        }
+        crate::kernels::scale_into(self.d1.as_mut_slice(), self.du.as_slice(), self.alpha);
         self.res.backward(&self.e, &self.d1, None, true);
-        // Projection branch: dh = g du (g = 1 without the gate), through ReLU.
+        // Projection branch: dh = g du (g = 1 without the gate), through ReLU; gate
+        // branch: dg = h du, through the sigmoid.
         ensure(&mut self.d2, self.du.nrows(), self.du.ncols());
         if self.gate.is_some() {
-            for ((d, u), (g, h)) in self.d1.as_mut_slice().iter_mut().zip(self.du.as_slice().iter()).zip(self.g.as_slice().iter().zip(self.h.as_slice().iter())) {
-                *d = if *h > T::zero() { *u * *g } else { T::zero() };
-            }
-            // Gate branch: dg = h du, through the sigmoid.
-            for ((d, u), (g, h)) in self.d2.as_mut_slice().iter_mut().zip(self.du.as_slice().iter()).zip(self.g.as_slice().iter().zip(self.h.as_slice().iter())) {
-                *d = *u * *h * *g * (T::one() - *g);
-            }
+            crate::kernels::gate_backward(self.d1.as_mut_slice(), self.d2.as_mut_slice(), self.du.as_slice(), self.g.as_slice(), self.h.as_slice());
         } else {
-            for ((d, u), h) in self.d1.as_mut_slice().iter_mut().zip(self.du.as_slice().iter()).zip(self.h.as_slice().iter()) {
-                *d = if *h > T::zero() { *u } else { T::zero() };
-            }
+            crate::kernels::relu_through(self.d1.as_mut_slice(), self.du.as_slice(), self.h.as_slice());
         }
         self.proj.backward(&self.e, &self.d1, None, true);
         if let Some(gate) = &mut self.gate {

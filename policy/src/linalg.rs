@@ -51,6 +51,18 @@ pub fn matmul_with<T: Real>(kern: Kernel, dst: &mut DMatrix<T>, alpha: T, a: &DM
         gemv(dst, alpha, a, ta, b, beta);
         return;
     }
+    if kern == Kernel::Gemm {
+        // Products with 1 to 8 output rows (the output layers) waste most of a 64-row
+        // GEMM tile: per-column kernels instead.
+        if !ta && !tb && crate::kernels::narrow_columns(dst.as_mut_slice(), alpha, a.as_slice(), m, b.as_slice(), k, beta) {
+            return;
+        }
+        if m == 1 && !ta && tb {
+            // dW of a one-output layer: (dy x^T)^T = x dy, a matrix-vector product.
+            crate::kernels::gemv(dst.as_mut_slice(), alpha, b.as_slice(), b.nrows(), false, a.as_slice(), beta);
+            return;
+        }
+    }
     if kern == Kernel::Nalgebra {
         // nalgebra's gemm: dst = beta' * dst + alpha' * op(a) * op(b).
         if alpha == T::zero() {
@@ -95,17 +107,66 @@ pub fn matmul_with<T: Real>(kern: Kernel, dst: &mut DMatrix<T>, alpha: T, a: &DM
     }
 }
 
+/// `dst = a[:, c0 .. c0 + m]^T b` with m = dst's rows: the gradient of a slice of a
+/// layer's inputs, without the rest.
+pub fn matmul_t_cols<T: Real>(dst: &mut DMatrix<T>, a: &DMatrix<T>, c0: usize, b: &DMatrix<T>) {
+    let (m, n, k) = (dst.nrows(), dst.ncols(), a.nrows());
+    assert!(c0 + m <= a.ncols() && b.nrows() == k && b.ncols() == n, "matmul_t_cols shapes");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if kernel() == Kernel::Gemm && crate::kernels::narrow_t_cols(dst.as_mut_slice(), a.as_slice(), k, c0, m, b.as_slice()) {
+        return;
+    }
+    if kernel() == Kernel::Nalgebra {
+        dst.fill(T::zero());
+        dst.gemm_tr(T::one(), &a.columns(c0, m), b, T::zero());
+        return;
+    }
+    // SAFETY: columns c0 .. c0 + m of a are k x m contiguous floats from the offset;
+    // op(a) is their transpose (row stride k, column stride 1); b and dst are whole
+    // column-major matrices of the asserted shapes; dst does not alias a or b.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            m as isize,
+            1,
+            false,
+            a.as_ptr().add(c0 * k),
+            1,
+            k as isize,
+            b.as_ptr(),
+            k as isize,
+            1,
+            T::zero(),
+            T::one(),
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
 /// `dst = alpha dst + beta op(a) b` for a single column `b`.
 fn gemv<T: Real>(dst: &mut DMatrix<T>, alpha: T, a: &DMatrix<T>, ta: bool, b: &DMatrix<T>, beta: T) {
     let rows = a.nrows();
     crate::kernels::gemv(dst.as_mut_slice(), alpha, a.as_slice(), rows, ta, b.as_slice(), beta);
 }
 
-/// Resizes `m` to `(r, c)` only when its shape differs (keeps the allocation warm).
+/// Reshapes `m` to `(r, c)`, zeroed, only when its shape differs. The allocation is
+/// kept: the networks' backward passes ping-pong two buffers between layer shapes,
+/// and a fresh 256 KB allocation each time page-faulted it in again (3 % of an update).
 #[inline]
 pub fn ensure<T: Real>(m: &mut DMatrix<T>, r: usize, c: usize) {
     if m.nrows() != r || m.ncols() != c {
-        *m = DMatrix::zeros(r, c);
+        let mut v: Vec<T> = std::mem::replace(m, DMatrix::zeros(0, 0)).data.into();
+        v.clear();
+        v.resize(r * c, T::zero());
+        *m = DMatrix::from_vec(r, c, v);
     }
 }
 

@@ -277,11 +277,11 @@ impl<T: Real> Ddpg<T> {
             self.dq[k] = T::f(2.0) * d / nf;
         }
         let zl1 = self.z.as_slice().iter().map(|v| v.abs()).sum::<T>() / nf;
-        let dinput = self.critic.backward(&self.dq, true);
-        let f = self.z.nrows();
-        if self.encoder.is_some() {
-            ensure(&mut self.dz, f, n);
-            self.dz.copy_from(&dinput.rows(0, f));
+        let enc = self.encoder.is_some();
+        let dz = self.critic.backward_latent(&self.dq, enc);
+        if enc {
+            ensure(&mut self.dz, dz.nrows(), n);
+            self.dz.copy_from(dz);
         }
         if let Some(c2) = &mut self.critic2 {
             let q2 = c2.forward(&self.z, &self.act);
@@ -291,9 +291,9 @@ impl<T: Real> Ddpg<T> {
                 loss += d * d;
                 self.dq2[k] = T::f(2.0) * d / nf;
             }
-            let dinput2 = c2.backward(&self.dq2, true);
-            if self.encoder.is_some() {
-                self.dz += dinput2.rows(0, f);
+            let dz2 = c2.backward_latent(&self.dq2, enc);
+            if enc {
+                self.dz += dz2;
             }
         }
         let total = loss / nf + l1 * zl1;
@@ -325,11 +325,9 @@ impl<T: Real> Ddpg<T> {
         let qmean = q.as_slice().iter().copied().sum::<T>() / nf;
         ensure(&mut self.dq, 1, n);
         self.dq.as_mut_slice().fill(-T::one() / nf);
-        let dinput = self.critic.backward(&self.dq, false);
-        let f = self.z.nrows();
-        let ad = self.arch.adim;
-        ensure(&mut self.da, ad, n);
-        self.da.copy_from(&dinput.rows(f, ad));
+        let dqda = self.critic.action_grad(&self.dq);
+        ensure(&mut self.da, dqda.nrows(), n);
+        self.da.copy_from(dqda);
         let mut smooth = T::zero();
         for ((d, a), p) in self.da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()) {
             let diff = *a - *p;

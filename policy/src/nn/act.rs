@@ -13,7 +13,7 @@ pub enum Act {
 }
 
 impl Act {
-    #[inline]
+    #[inline(always)]
     pub fn apply<T: Real>(self, x: T) -> T {
         match self {
             Act::Identity => x,

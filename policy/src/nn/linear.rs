@@ -2,7 +2,7 @@
 
 use super::{Act, Init, Param, Params};
 use crate::kernels;
-use crate::linalg::{matmul, ensure};
+use crate::linalg::{ensure, matmul, matmul_t_cols};
 use crate::real::Real;
 use nalgebra::DMatrix;
 use rand::Rng;
@@ -61,6 +61,12 @@ impl<T: Real> Linear<T> {
             ensure(dx, self.inputs(), dy.ncols());
             matmul(dx, T::zero(), &self.w.value, true, dy, false, T::one());
         }
+    }
+
+    /// dL/dx for input rows r0 .. r0 + len only, into `dx` (len x batch).
+    pub fn input_grad_rows(&self, dy: &DMatrix<T>, r0: usize, len: usize, dx: &mut DMatrix<T>) {
+        ensure(dx, len, dy.ncols());
+        matmul_t_cols(dx, &self.w.value, r0, dy);
     }
 }
 

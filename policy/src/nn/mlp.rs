@@ -13,7 +13,10 @@ pub struct Mlp<T: Real> {
     pub out_act: Act,
     /// acts[0] is the input, acts[i + 1] the output of layer i after its activation.
     acts: Vec<DMatrix<T>>,
-    grad: [DMatrix<T>; 2],
+    /// grads[i] = dL/d(acts[i]), one buffer per shape.
+    grads: Vec<DMatrix<T>>,
+    /// The partial input gradient of `input_grad_rows`.
+    part: DMatrix<T>,
 }
 
 impl<T: Real> Mlp<T> {
@@ -23,7 +26,7 @@ impl<T: Real> Mlp<T> {
         let layers = (0..n)
             .map(|i| Linear::new(&format!("{name}.l{i}"), sizes[i], sizes[i + 1], true, if i + 1 == n { last } else { init }, rng))
             .collect();
-        Mlp { layers, out_act, acts: vec![DMatrix::zeros(0, 0); n + 1], grad: [DMatrix::zeros(0, 0), DMatrix::zeros(0, 0)] }
+        Mlp { layers, out_act, acts: vec![DMatrix::zeros(0, 0); n + 1], grads: vec![DMatrix::zeros(0, 0); n + 1], part: DMatrix::zeros(0, 0) }
     }
 
     pub fn inputs(&self) -> usize {
@@ -74,22 +77,41 @@ impl<T: Real> Mlp<T> {
     /// As `backward`; without `input_grad` the first layer's input gradient is skipped
     /// (for inputs that are data or detached) and the returned matrix is meaningless.
     pub fn backward_with(&mut self, dout: &DMatrix<T>, weight_grads: bool, input_grad: bool) -> &DMatrix<T> {
-        let n = self.layers.len();
-        let [ga, gb] = &mut self.grad;
-        ensure(ga, dout.nrows(), dout.ncols());
-        ga.copy_from(dout);
-        self.out_act.backward_inplace(&self.acts[n], ga);
-        let (mut cur, mut next) = (ga, gb);
-        for i in (0..n).rev() {
-            let dx = if i > 0 || input_grad { Some(&mut *next) } else { None };
-            self.layers[i].backward(&self.acts[i], cur, dx, weight_grads);
-            if i > 0 {
-                Act::Relu.backward_inplace(&self.acts[i], next);
-            }
-            std::mem::swap(&mut cur, &mut next);
+        self.backward_hidden(dout, weight_grads);
+        if input_grad {
+            let (below, above) = self.grads.split_at_mut(1);
+            self.layers[0].backward(&self.acts[0], &above[0], Some(&mut below[0]), weight_grads);
+        } else {
+            self.layers[0].backward(&self.acts[0], &self.grads[1], None, weight_grads);
         }
-        // After the last swap `cur` holds dL/d(input).
-        cur
+        &self.grads[0]
+    }
+
+    /// As `backward`, with dL/d(input rows r0 .. r0 + len) only: the actor's step needs
+    /// the critic's gradient in its action inputs alone, the critic's step the one in
+    /// its latent inputs (none without an encoder).
+    pub fn backward_rows(&mut self, dout: &DMatrix<T>, weight_grads: bool, r0: usize, len: usize) -> &DMatrix<T> {
+        self.backward_hidden(dout, weight_grads);
+        if len > 0 {
+            self.layers[0].input_grad_rows(&self.grads[1], r0, len, &mut self.part);
+        }
+        self.layers[0].backward(&self.acts[0], &self.grads[1], None, weight_grads);
+        &self.part
+    }
+
+    /// Backwards through every layer but the first: leaves dL/d(output of layer 0)
+    /// in grads[1].
+    fn backward_hidden(&mut self, dout: &DMatrix<T>, weight_grads: bool) {
+        let n = self.layers.len();
+        let top = &mut self.grads[n];
+        ensure(top, dout.nrows(), dout.ncols());
+        top.copy_from(dout);
+        self.out_act.backward_inplace(&self.acts[n], top);
+        for i in (1..n).rev() {
+            let (below, above) = self.grads.split_at_mut(i + 1);
+            self.layers[i].backward(&self.acts[i], &above[0], Some(&mut below[i]), weight_grads);
+            Act::Relu.backward_inplace(&self.acts[i], &mut below[i]);
+        }
     }
 }
 
