@@ -20,6 +20,7 @@ pub mod actor;
 pub mod arch;
 pub mod batch;
 pub mod critic;
+pub mod decision;
 pub mod ddpg;
 pub mod encoder;
 pub mod gradcheck;

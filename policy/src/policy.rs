@@ -2,10 +2,12 @@
 //! a policy bundle (normaliser + encoder + actor, or PPO's Gaussian head).
 //!
 //! `decide` is the batch-1 decision of the robot: normalise, encode, act, with no
-//! heap allocation (buffers are sized once; `tests/zero_alloc.rs` counts).
+//! heap allocation (buffers are sized once; `tests/zero_alloc.rs` counts). One state
+//! at a time goes through `Decision`, the same networks laid out for batch 1.
 
 use crate::actor::Actor;
 use crate::arch::{Arch, Design};
+use crate::decision::Decision;
 use crate::ddpg::persist::get_normalizer;
 use crate::encoder::Encoder;
 use crate::linalg::ensure;
@@ -27,8 +29,10 @@ pub struct Policy {
     pub arch: Arch,
     pub version: u64,
     pub normalizer: Normalizer,
-    pub encoder: Option<Encoder<f32>>,
-    pub head: Head,
+    // Private: `plan` is built from them once.
+    encoder: Option<Encoder<f32>>,
+    head: Head,
+    plan: Decision,
     e: DMatrix<f32>,
     aprev: DMatrix<f32>,
     norm: Vec<f32>,
@@ -62,9 +66,35 @@ impl Policy {
             }
             Head::Deterministic(a)
         };
-        let mut p = Policy { version: b.version(), arch, normalizer, encoder, head, e: DMatrix::zeros(0, 0), aprev: DMatrix::zeros(0, 0), norm: vec![] };
+        let (zd, ad) = (arch.zdim(), arch.adim);
+        let plan = match &head {
+            Head::Deterministic(a) => Decision::new(encoder.as_ref(), &a.body, Some(a), zd, ad),
+            Head::Gaussian(g) => Decision::new(encoder.as_ref(), &g.mean, None, zd, ad),
+        };
+        let mut p = Policy { version: b.version(), arch, normalizer, encoder, head, plan, e: DMatrix::zeros(0, 0), aprev: DMatrix::zeros(0, 0), norm: vec![] };
         p.reserve(1);
         Ok(p)
+    }
+
+    pub fn encoder(&self) -> Option<&Encoder<f32>> {
+        self.encoder.as_ref()
+    }
+
+    pub fn head(&self) -> &Head {
+        &self.head
+    }
+
+    /// The networks' batch forward pass, for any number of states (tests compare it
+    /// with the batch-1 plan).
+    pub fn act_batch(&mut self, raw: &[f32], prev: &[f32], out: &mut [f32]) {
+        crate::kernels::flush_denormals();
+        self.load(raw, prev);
+        let e = std::mem::take(&mut self.e);
+        let a = std::mem::take(&mut self.aprev);
+        let y = self.forward(&e, &a);
+        out.copy_from_slice(y.as_slice());
+        self.e = e;
+        self.aprev = a;
     }
 
     pub fn from_safetensors(bytes: &[u8], expect: Option<&Arch>) -> Result<Policy, WeightsError> {
@@ -110,13 +140,16 @@ impl Policy {
     /// to end, with their previous actions; writes n x adim into `out`.
     pub fn act(&mut self, raw: &[f32], prev: &[f32], out: &mut [f32]) {
         crate::kernels::flush_denormals();
-        self.load(raw, prev);
-        let e = std::mem::take(&mut self.e);
-        let a = std::mem::take(&mut self.aprev);
-        let y = self.forward(&e, &a);
-        out.copy_from_slice(y.as_slice());
-        self.e = e;
-        self.aprev = a;
+        let zd = self.arch.zdim();
+        if raw.len() == zd && prev.len() == self.arch.adim && out.len() == self.arch.adim {
+            if self.norm.len() < zd {
+                self.norm.resize(zd, 0.0);
+            }
+            self.normalizer.apply(raw, &mut self.norm[..zd]);
+            self.plan.decide(&self.norm[..zd], prev, out);
+            return;
+        }
+        self.act_batch(raw, prev, out);
     }
 
     /// The robot's batch-1 decision. No heap allocation after construction.
@@ -183,7 +216,42 @@ mod tests {
         }
         let one = p.decide(&raw[..arch.zdim()], [0.1, -0.2]);
         assert!((one[0] - out[0]).abs() < 1e-5 && (one[1] - out[1]).abs() < 1e-5);
-        let wrong = Arch { hidden: 13, ..arch };
+        let wrong = Arch { hidden: 13, ..arch.clone() };
         assert!(Policy::from_safetensors(&bytes, Some(&wrong)).is_err());
+    }
+
+    /// The batch-1 plan against the networks' own forward pass, for every variant and
+    /// at the benchmark's size (where the products take the shifted, tiled paths).
+    #[test]
+    fn batch_one_plan_matches_the_networks() {
+        use crate::Variant;
+        for (variant, hidden, latent) in [(Variant::Full, 256, 32), (Variant::Full, 12, 6), (Variant::NoDr, 64, 32), (Variant::NoGate, 40, 16), (Variant::NoSmooth, 33, 8), (Variant::Ppo, 64, 32)] {
+            let arch = Arch { obs: ObsConfig { sectors: 4 }, latent, hidden, variant, ..Arch::default() };
+            // Output layers scaled up from their small initialisation, so that the
+            // actions are far from 0 and tanh is not linear.
+            let bundle = if variant.is_ppo() {
+                let mut l = crate::Ppo::<f32>::new(arch.clone(), crate::PpoConfig::default(), 3);
+                l.policy.mean.layers.last_mut().unwrap().w.value *= 100.0;
+                l.export_policy(1)
+            } else {
+                let mut l = Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..DdpgConfig::default() }, 3);
+                l.actor.body.layers.last_mut().unwrap().w.value *= 300.0;
+                l.export_policy(1)
+            };
+            let mut p = Policy::from_bundle(&bundle, Some(&arch)).unwrap();
+            let mut big = 0.0f32;
+            for s in 0..20 {
+                let raw: Vec<f32> = (0..arch.zdim()).map(|i| (((i * 7 + s * 13) % 23) as f32 - 11.0) * 0.4).collect();
+                let prev = [0.3 - s as f32 * 0.03, -0.2];
+                let (mut one, mut batch) = ([0.0f32; 2], [0.0f32; 2]);
+                p.act(&raw, &prev, &mut one);
+                p.act_batch(&raw, &prev, &mut batch);
+                for (x, y) in one.iter().zip(&batch) {
+                    assert!((x - y).abs() < 1e-6, "{variant:?} H {hidden}: {one:?} vs {batch:?}");
+                }
+                big = big.max(one[0].abs());
+            }
+            assert!(big > 0.1, "{variant:?}: actions too small to compare ({big})");
+        }
     }
 }
