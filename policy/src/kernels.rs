@@ -371,6 +371,18 @@ unsafe fn avx512_gemv_f32(y: &mut [f32], alpha: f32, a: &[f32], rows: usize, x: 
             _mm512_mask_storeu_ps(p, k, _mm512_fmadd_ps(acc, vb, old));
         }
     };
+    // Columns with x[k] = 0 add nothing (the weights are finite): after a ReLU about
+    // half the hidden units are 0, and skipping their columns skips that share of
+    // the weights streamed from L2. The list is built without branches.
+    let mut idx = [0u32; 512];
+    let ks = (x.len() <= idx.len()).then(|| {
+        let mut n = 0;
+        for (k, v) in x.iter().enumerate() {
+            idx[n] = k as u32;
+            n += (*v != 0.0) as usize;
+        }
+        &idx[..n]
+    });
     // Tiles of at most 10 vectors, evened out (17 shifted vectors go 9 + 8: a lone
     // last vector would be one FMA chain, latency-bound).
     let tiles = nvec.div_ceil(10);
@@ -378,16 +390,16 @@ unsafe fn avx512_gemv_f32(y: &mut [f32], alpha: f32, a: &[f32], rows: usize, x: 
     for t in 0..tiles {
         let n = nvec / tiles + (t < nvec % tiles) as usize;
         match n {
-            1 => tile::<1, 4>(ap, rows, x, j, &mask, &at, &finish),
-            2 => tile::<2, 4>(ap, rows, x, j, &mask, &at, &finish),
-            3 => tile::<3, 4>(ap, rows, x, j, &mask, &at, &finish),
-            4 => tile::<4, 2>(ap, rows, x, j, &mask, &at, &finish),
-            5 => tile::<5, 2>(ap, rows, x, j, &mask, &at, &finish),
-            6 => tile::<6, 2>(ap, rows, x, j, &mask, &at, &finish),
-            7 => tile::<7, 2>(ap, rows, x, j, &mask, &at, &finish),
-            8 => tile::<8, 1>(ap, rows, x, j, &mask, &at, &finish),
-            9 => tile::<9, 1>(ap, rows, x, j, &mask, &at, &finish),
-            _ => tile::<10, 1>(ap, rows, x, j, &mask, &at, &finish),
+            1 => tile::<1, 4>(ap, rows, x, ks, j, &mask, &at, &finish),
+            2 => tile::<2, 4>(ap, rows, x, ks, j, &mask, &at, &finish),
+            3 => tile::<3, 4>(ap, rows, x, ks, j, &mask, &at, &finish),
+            4 => tile::<4, 2>(ap, rows, x, ks, j, &mask, &at, &finish),
+            5 => tile::<5, 2>(ap, rows, x, ks, j, &mask, &at, &finish),
+            6 => tile::<6, 2>(ap, rows, x, ks, j, &mask, &at, &finish),
+            7 => tile::<7, 2>(ap, rows, x, ks, j, &mask, &at, &finish),
+            8 => tile::<8, 1>(ap, rows, x, ks, j, &mask, &at, &finish),
+            9 => tile::<9, 1>(ap, rows, x, ks, j, &mask, &at, &finish),
+            _ => tile::<10, 1>(ap, rows, x, ks, j, &mask, &at, &finish),
         }
         j += n;
     }
@@ -469,6 +481,7 @@ unsafe fn tile<const N: usize, const S: usize>(
     ap: *const f32,
     rows: usize,
     x: &[f32],
+    ks: Option<&[u32]>,
     j: usize,
     mask: &impl Fn(usize) -> std::arch::x86_64::__mmask16,
     at: &impl Fn(usize) -> isize,
@@ -498,14 +511,17 @@ unsafe fn tile<const N: usize, const S: usize>(
             *acc_t = _mm512_fmadd_ps(v, xv, *acc_t);
         }
     };
-    let whole = x.len() - x.len() % S;
-    for k in (0..whole).step_by(S) {
+    // The columns to sum: all, or the listed ones (those with x[k] != 0).
+    let count = ks.map_or(x.len(), |ks| ks.len());
+    let kth = |i: usize| ks.map_or(i, |ks| ks[i] as usize);
+    let whole = count - count % S;
+    for i in (0..whole).step_by(S) {
         for (s, acc_s) in acc.iter_mut().enumerate() {
-            column(acc_s, k + s);
+            column(acc_s, kth(i + s));
         }
     }
-    for (s, k) in (whole..x.len()).enumerate() {
-        column(&mut acc[s], k);
+    for (s, i) in (whole..count).enumerate() {
+        column(&mut acc[s], kth(i));
     }
     for t in 0..N {
         let mut sum = acc[0][t];
@@ -597,7 +613,8 @@ mod tests {
         for rows in [1usize, 2, 4, 5, 8, 16, 17, 32, 48, 130, 144, 256] {
             for cols in [1usize, 3, 8, 9, 72, 255, 256] {
                 let big: Vec<f32> = (0..rows * cols + 16).map(|i| ((i * 37 % 101) as f32 - 50.0) * 0.01).collect();
-                let x: Vec<f32> = (0..cols).map(|i| ((i * 13 % 7) as f32 - 3.0) * 0.25).collect();
+                // Zeros at a third of the columns and more: the kernel skips them.
+                let x: Vec<f32> = (0..cols).map(|i| if i % 3 == 1 { 0.0 } else { ((i * 13 % 7) as f32 - 3.0) * 0.25 }).collect();
                 for off in 0..16 {
                     let a = &big[off..off + rows * cols];
                     for (alpha, beta) in [(0.0f32, 1.0f32), (1.0, 1.0), (0.5, -2.0)] {

@@ -95,6 +95,10 @@ struct LearnerBench {
 struct InferenceBench {
     #[command(flatten)]
     arch: ArchArgs,
+    /// An exported policy to time (its architecture replaces the one above); a freshly
+    /// initialised network of the given architecture when absent.
+    #[arg(long)]
+    policy: Option<PathBuf>,
     /// Decisions to time (after 2,000 warm-up decisions).
     #[arg(long, default_value_t = 100_000)]
     decisions: usize,
@@ -232,9 +236,18 @@ fn learner(b: LearnerBench) -> Result<()> {
 
 fn inference(b: InferenceBench) -> Result<()> {
     use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
-    let arch = b.arch.arch()?;
-    let d = navrl_policy::Ddpg::<f32>::new(arch.clone(), Default::default(), 0);
-    let mut policy = navrl_policy::Policy::from_bundle(&d.export_policy(1), Some(&arch))?;
+    let mut policy = match &b.policy {
+        Some(p) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading policy {}", p.display()))?;
+            navrl_policy::Policy::from_safetensors(&bytes, None).with_context(|| format!("loading policy {}", p.display()))?
+        }
+        None => {
+            let arch = b.arch.arch()?;
+            let d = navrl_policy::Ddpg::<f32>::new(arch.clone(), Default::default(), 0);
+            navrl_policy::Policy::from_bundle(&d.export_policy(1), Some(&arch))?
+        }
+    };
+    let arch = policy.arch.clone();
     let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
     let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
     let sd = arch.obs.state_dim();
