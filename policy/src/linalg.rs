@@ -53,7 +53,7 @@ pub fn matmul_with<T: Real>(kern: Kernel, dst: &mut DMatrix<T>, alpha: T, a: &DM
     }
     if kern == Kernel::Gemm {
         // Products with 1 to 8 output rows (the output layers) waste most of a 64-row
-        // GEMM tile: per-column kernels instead.
+        // GEMM tile: dot products instead.
         if !ta && !tb && crate::kernels::narrow_columns(dst.as_mut_slice(), alpha, a.as_slice(), m, b.as_slice(), k, beta) {
             return;
         }
@@ -157,9 +157,9 @@ fn gemv<T: Real>(dst: &mut DMatrix<T>, alpha: T, a: &DMatrix<T>, ta: bool, b: &D
     crate::kernels::gemv(dst.as_mut_slice(), alpha, a.as_slice(), rows, ta, b.as_slice(), beta);
 }
 
-/// Reshapes `m` to `(r, c)`, zeroed, only when its shape differs. The allocation is
-/// kept: the networks' backward passes ping-pong two buffers between layer shapes,
-/// and a fresh 256 KB allocation each time page-faulted it in again (3 % of an update).
+/// Reshapes `m` to `(r, c)`, zeroed, only when its shape differs, keeping its
+/// allocation: when the backward passes shared two buffers between layer shapes, a
+/// fresh 256 KB allocation per reshape page-faulted in again, a fifth of an update.
 #[inline]
 pub fn ensure<T: Real>(m: &mut DMatrix<T>, r: usize, c: usize) {
     if m.nrows() != r || m.ncols() != c {

@@ -15,7 +15,7 @@ pub struct Mlp<T: Real> {
     acts: Vec<DMatrix<T>>,
     /// grads[i] = dL/d(acts[i]), one buffer per shape.
     grads: Vec<DMatrix<T>>,
-    /// The partial input gradient of `input_grad_rows`.
+    /// The partial input gradient of `backward_rows`.
     part: DMatrix<T>,
 }
 
