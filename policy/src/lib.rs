@@ -3,7 +3,8 @@
 //!
 //! # Layout
 //! - [`real`], [`linalg`], [`kernels`]: the scalar trait, matrix products (gemm behind
-//!   nalgebra) and runtime-dispatched elementwise loops.
+//!   nalgebra), runtime-dispatched elementwise loops, the matrix-vector and narrow
+//!   products of the decision and the output layers.
 //! - [`nn`]: layers with hand-written backward passes; [`gradcheck`] verifies them.
 //! - [`optim`]: Adam.
 //! - [`obs`]: raw state (eq. 1), normalisation (eq. 2), stacking (eq. 3).
@@ -14,7 +15,8 @@
 //! - [`noise`]: exploration of eq. 5.
 //! - [`batch`]: what the learner consumes.
 //! - [`weights`]: safetensors bundles with metadata and checksums.
-//! - [`policy`]: the acting policy, batch-1 without allocation.
+//! - [`policy`]: the acting policy, batch-1 without allocation; [`decision`]: its
+//!   batch-1 forward pass, laid out once per policy.
 
 pub mod actor;
 pub mod arch;
