@@ -139,9 +139,9 @@ impl Policy {
     /// Deterministic actions (the mean for PPO) for `n` raw stacked states laid end
     /// to end, with their previous actions; writes n x adim into `out`.
     pub fn act(&mut self, raw: &[f32], prev: &[f32], out: &mut [f32]) {
-        crate::kernels::flush_denormals();
         let zd = self.arch.zdim();
         if raw.len() == zd && prev.len() == self.arch.adim && out.len() == self.arch.adim {
+            crate::kernels::flush_denormals();
             if self.norm.len() < zd {
                 self.norm.resize(zd, 0.0);
             }
