@@ -71,17 +71,8 @@ impl Policy {
             Head::Deterministic(a) => Decision::new(encoder.as_ref(), &a.body, Some(a), zd, ad),
             Head::Gaussian(g) => Decision::new(encoder.as_ref(), &g.mean, None, zd, ad),
         };
-        let mut p = Policy { version: b.version(), arch, normalizer, encoder, head, plan, e: DMatrix::zeros(0, 0), aprev: DMatrix::zeros(0, 0), norm: vec![] };
-        p.reserve(1);
-        Ok(p)
-    }
-
-    pub fn encoder(&self) -> Option<&Encoder<f32>> {
-        self.encoder.as_ref()
-    }
-
-    pub fn head(&self) -> &Head {
-        &self.head
+        // `norm` sized for one state: the decision allocates nothing.
+        Ok(Policy { version: b.version(), arch, normalizer, encoder, head, plan, e: DMatrix::zeros(0, 0), aprev: DMatrix::zeros(0, 0), norm: vec![0.0; zd] })
     }
 
     /// The networks' batch forward pass, for any number of states (tests compare it
@@ -99,16 +90,6 @@ impl Policy {
 
     pub fn from_safetensors(bytes: &[u8], expect: Option<&Arch>) -> Result<Policy, WeightsError> {
         Policy::from_bundle(&Bundle::from_safetensors(bytes)?, expect)
-    }
-
-    /// Sizes the buffers for batches of `n` (so that acting on `n` allocates nothing).
-    pub fn reserve(&mut self, n: usize) {
-        let zd = self.arch.zdim();
-        ensure(&mut self.e, zd, n);
-        ensure(&mut self.aprev, self.arch.adim, n);
-        self.norm.resize(zd * n, 0.0);
-        let (e, a) = (self.e.clone(), self.aprev.clone());
-        self.forward(&e, &a);
     }
 
     fn forward(&mut self, e: &DMatrix<f32>, aprev: &DMatrix<f32>) -> &DMatrix<f32> {
@@ -142,9 +123,6 @@ impl Policy {
         let zd = self.arch.zdim();
         if raw.len() == zd && prev.len() == self.arch.adim && out.len() == self.arch.adim {
             crate::kernels::flush_denormals();
-            if self.norm.len() < zd {
-                self.norm.resize(zd, 0.0);
-            }
             self.normalizer.apply(raw, &mut self.norm[..zd]);
             self.plan.decide(&self.norm[..zd], prev, out);
             return;
