@@ -274,20 +274,7 @@ async fn sampler_loop(
             };
             let s = session.clone();
             let key = keys.sample();
-            inflight.spawn(async move {
-                let res = async {
-                    let replies = s.get(&key).payload(encode(&req)).timeout(timeout).await.map_err(|e| format!("query: {e}"))?;
-                    match replies.recv_async().await {
-                        Ok(r) => match r.into_result() {
-                            Ok(sample) => decode::<SampleBatch>(&sample.payload().to_bytes(), &dims).map_err(|e| format!("refused sample batch: {e}")),
-                            Err(e) => Err(format!("replay: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
-                        },
-                        Err(_) => Err("no reply (replay server not reachable yet)".to_string()),
-                    }
-                }
-                .await;
-                (idx, res)
-            });
+            inflight.spawn(async move { (idx, ask(&s, &key, &req, timeout, &dims).await) });
         }
         let Some(done) = (tokio::select! {
             d = inflight.join_next() => d,
@@ -320,6 +307,34 @@ async fn sampler_loop(
                 tokio::time::sleep(Duration::from_millis(100)).await;
             }
         }
+    }
+    // Stopping: ask nothing more, and give the queries in flight a moment to finish so
+    // the replay server is not left answering nobody. A reply that comes later still
+    // is dropped by `ask`'s callback, silently: it was only a sample.
+    let _ = tokio::time::timeout(Duration::from_secs(1), async { while inflight.join_next().await.is_some() {} }).await;
+}
+
+/// One sample query. The reply goes through a callback into a oneshot, not a FIFO
+/// handler: a FIFO whose receiver is gone logs an error for every late reply.
+async fn ask(s: &zenoh::Session, key: &str, req: &SampleRequest, timeout: Duration, dims: &Dims) -> Result<SampleBatch, String> {
+    let (tx, rx) = tokio::sync::oneshot::channel::<zenoh::query::Reply>();
+    let tx = std::sync::Mutex::new(Some(tx));
+    s.get(key)
+        .payload(encode(req))
+        .timeout(timeout)
+        .callback(move |r| {
+            if let Some(tx) = tx.lock().unwrap_or_else(|p| p.into_inner()).take() {
+                let _ = tx.send(r);
+            }
+        })
+        .await
+        .map_err(|e| format!("query: {e}"))?;
+    match rx.await {
+        Ok(r) => match r.into_result() {
+            Ok(sample) => decode::<SampleBatch>(&sample.payload().to_bytes(), dims).map_err(|e| format!("refused sample batch: {e}")),
+            Err(e) => Err(format!("replay: {}", String::from_utf8_lossy(&e.payload().to_bytes()))),
+        },
+        Err(_) => Err("no reply (replay server not reachable yet)".to_string()),
     }
 }
 

@@ -16,7 +16,8 @@ use crate::error::ProtoError;
 use bincode::{Decode, Encode};
 
 pub const MAGIC: [u8; 4] = *b"NVRL";
-pub const SCHEMA_VERSION: u16 = 1;
+/// 2: transition batches carry the worker's `floor`; replay stats carry refusals.
+pub const SCHEMA_VERSION: u16 = 2;
 pub const HEADER: usize = 8;
 
 /// Largest body bincode will accept for any kind (the per-kind limits are lower).
@@ -124,6 +125,14 @@ pub fn peek_kind(bytes: &[u8]) -> Result<Kind, ProtoError> {
 
 /// Decodes and validates a message of type `M`.
 pub fn decode<M: Message>(bytes: &[u8], dims: &Dims) -> Result<M, ProtoError> {
+    let m: M = decode_unvalidated(bytes)?;
+    m.validate(dims)?;
+    Ok(m)
+}
+
+/// Decodes a message of type `M` (limits, header, body, no trailing bytes) without
+/// its own validation: for a receiver that must know who sent a message it refuses.
+pub fn decode_unvalidated<M: Message>(bytes: &[u8]) -> Result<M, ProtoError> {
     let want = M::KIND;
     if bytes.len() > want.limit() {
         return Err(ProtoError::TooLarge { kind: want.name(), len: bytes.len(), limit: want.limit() });
@@ -137,7 +146,6 @@ pub fn decode<M: Message>(bytes: &[u8], dims: &Dims) -> Result<M, ProtoError> {
     if trailing != 0 {
         return Err(ProtoError::Trailing { kind: want.name(), trailing });
     }
-    m.validate(dims)?;
     Ok(m)
 }
 
@@ -155,6 +163,7 @@ mod tests {
         TransitionBatch {
             worker: "w-1".into(),
             epoch: 3,
+            floor: base,
             obs_dim: 4,
             act_dim: 2,
             seq: (base..base + n as u64).collect(),
@@ -201,7 +210,7 @@ mod tests {
     fn hostile_length_prefix_does_not_allocate() {
         // A float array claiming 2^60 elements must fail on the limit, not on OOM.
         let mut bytes = encode(&batch(0, 0));
-        let body = HEADER + 8 + 3 + 8 + 4 + 4; // worker string, epoch, dims
+        let body = HEADER + 8 + 3 + 8 + 8 + 4 + 4; // worker string, epoch, floor, dims
         let at = body + 8 * 4; // skip seq, policy_version, env_slot, step lengths
         bytes.truncate(at);
         bytes.extend_from_slice(&(1u64 << 60).to_le_bytes());
@@ -220,7 +229,7 @@ mod tests {
 
         #[test]
         fn header_plus_random_body_never_panics(kind in 1u8..8, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
-            let mut data = b"NVRL\x01\x00".to_vec();
+            let mut data = b"NVRL\x02\x00".to_vec();
             data.push(kind);
             data.push(0);
             data.extend(body);

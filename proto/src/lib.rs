@@ -17,7 +17,7 @@ pub mod keys;
 pub mod messages;
 pub mod net;
 
-pub use codec::{decode, encode, peek_kind, Dims, Kind, Message};
+pub use codec::{decode, decode_unvalidated, encode, peek_kind, Dims, Kind, Message};
 pub use error::ProtoError;
 pub use floats::F32s;
 pub use keys::Keys;

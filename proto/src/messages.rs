@@ -36,6 +36,10 @@ pub struct TransitionBatch {
     pub worker: String,
     /// Incremented every time the worker process starts: with `seq`, the origin.
     pub epoch: u64,
+    /// The lowest seq the worker still holds: everything below it the worker saw
+    /// acknowledged and dropped, so a replay server that lacks some of it (restarted
+    /// without its data) counts them as lost instead of waiting for them.
+    pub floor: u64,
     pub obs_dim: u32,
     pub act_dim: u32,
     /// Sequence number of each transition within (worker, epoch), strictly increasing.
@@ -80,7 +84,18 @@ impl Message for TransitionBatch {
         if self.done.iter().chain(&self.truncated).any(|b| *b > 1) {
             return Err(ProtoError::Invalid { field: "done", reason: "flags must be 0 or 1".into() });
         }
+        if self.seq.first().is_some_and(|s| *s < self.floor) {
+            return Err(ProtoError::Invalid { field: "floor", reason: format!("floor {} is above the first seq {}", self.floor, self.seq[0]) });
+        }
         Ok(())
+    }
+}
+
+impl TransitionBatch {
+    /// Whether a refusal of this batch can be charged to its origin: a valid worker id
+    /// and strictly increasing seqs, so the refused range is well defined.
+    pub fn origin_is_sound(&self) -> bool {
+        check_id("worker", &self.worker).is_ok() && !self.seq.is_empty() && self.seq.windows(2).all(|w| w[1] > w[0])
     }
 }
 
@@ -207,8 +222,11 @@ pub struct ReplayStats {
     pub batches_served: u64,
     /// Duplicates skipped (already stored, by origin).
     pub duplicates: u64,
-    /// Missing sequence numbers seen, over all origins.
+    /// Missing sequence numbers, over all origins: holes below the highest seq seen,
+    /// and seqs below a worker's floor that never arrived (lost).
     pub gaps: u64,
+    /// Transitions of well-framed batches refused (invalid content), over all origins.
+    pub refused: u64,
     /// Payloads refused, by reason.
     pub rejected: Vec<(String, u64)>,
     /// Batches waiting for the rate limiter.
@@ -229,6 +247,22 @@ pub struct OriginStats {
     pub inserted: u64,
     pub duplicates: u64,
     pub gaps: u64,
+    /// Seqs refused for invalid content (below the watermark: resolved, not stored).
+    pub refused: u64,
+    /// Seqs below the worker's floor that never arrived (below the watermark too).
+    pub lost: u64,
+    /// The most recent refused ranges, with their reasons.
+    pub refusals: Vec<Refusal>,
+}
+
+/// Seqs `first..=last` of one origin refused as a batch, and why.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Encode, Decode, serde::Serialize, serde::Deserialize)]
+pub struct Refusal {
+    pub first: u64,
+    pub last: u64,
+    /// Transitions in the batch (seqs need not be contiguous).
+    pub count: u64,
+    pub reason: String,
 }
 
 /// Learner progress.
@@ -255,6 +289,10 @@ pub struct WorkerStats {
     /// Sent transitions (first sends, not resends).
     pub sent: u64,
     pub resent: u64,
+    /// Transitions the replay server stored for this worker (acknowledged), and those
+    /// it refused for invalid content.
+    pub acknowledged: u64,
+    pub refused: u64,
     /// Transitions waiting for the replay server.
     pub buffered: u64,
     pub policy_version: u64,

@@ -84,7 +84,8 @@ pub async fn run(
             r = subscriber.recv_async() => {
                 let Ok(sample) = r else { break };
                 let bytes = sample.payload().to_bytes();
-                if let Offer::Rejected(e) = state.offer(&bytes) {
+                let from = Keys::last_chunk(sample.key_expr().as_str());
+                if let Offer::Rejected(e) = state.offer(Some(from), &bytes) {
                     if noisy(&mut warned, e.reason()) {
                         tracing::warn!("replay: refused transitions on {}: {e} ({} so far)", sample.key_expr(), warned[e.reason()]);
                     }

@@ -2,11 +2,11 @@
 //! table items exactly once (by origin), the rate limiter holds inserts or samples
 //! back (never drops them), and every accepted batch goes to the append log.
 
-use crate::dedup::Origins;
+use crate::dedup::{Admit, Limits, Origins};
 use crate::limiter::{LimiterConfig, RateLimiter};
 use crate::persist::{LoadReport, Persistence, State};
 use crate::table::Table;
-use navrl_proto::{decode, Dims, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
+use navrl_proto::{decode, decode_unvalidated, Dims, Message, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -36,6 +36,11 @@ pub struct ReplayConfig {
     /// Lockstep runs: stage inserts and commit them in canonical order when a sample
     /// request asks for them; no rate limiting.
     pub lockstep: bool,
+    /// Seqs at least this far ahead of an origin's watermark are not tracked (the
+    /// worker sends them again); must exceed every worker's `buffer_limit`.
+    pub dedup_window: u64,
+    /// Most out-of-order ranges tracked per origin.
+    pub dedup_max_ranges: usize,
 }
 
 impl Default for ReplayConfig {
@@ -51,6 +56,8 @@ impl Default for ReplayConfig {
             stats_interval_ms: 500,
             query_wait_ms: 8_000,
             lockstep: false,
+            dedup_window: Limits::default().window,
+            dedup_max_ranges: Limits::default().max_ranges,
         }
     }
 }
@@ -62,6 +69,10 @@ impl ReplayConfig {
             "fifo" => Ok(TableKind::Fifo),
             other => Err(format!("replay.table `{other}` is not uniform or fifo")),
         }
+    }
+
+    pub fn limits(&self) -> Limits {
+        Limits { window: self.dedup_window, max_ranges: self.dedup_max_ranges }
     }
 }
 
@@ -161,15 +172,30 @@ impl ReplayState {
         *self.rejected.entry(e.reason()).or_insert(0) += 1;
     }
 
-    /// Offers a transition payload.
-    pub fn offer(&mut self, payload: &[u8]) -> Offer {
-        let b = match decode::<TransitionBatch>(payload, &self.dims) {
+    /// Offers a transition payload that arrived on the key of worker `from` (None:
+    /// trusted, e.g. the log). A batch whose `worker` is not `from` is refused
+    /// unattributed; a well-framed batch with invalid content is refused and charged
+    /// to its origin, so the worker learns which seqs were refused and why.
+    pub fn offer(&mut self, from: Option<&str>, payload: &[u8]) -> Offer {
+        let b = match decode_unvalidated::<TransitionBatch>(payload) {
             Ok(b) => b,
             Err(e) => {
                 self.reject(&e);
                 return Offer::Rejected(e);
             }
         };
+        if let Some(k) = from.filter(|k| *k != b.worker) {
+            let e = ProtoError::Invalid { field: "worker", reason: format!("`{}` does not match the key expression's worker `{k}`", b.worker.chars().take(64).collect::<String>()) };
+            *self.rejected.entry("origin_mismatch").or_insert(0) += 1;
+            return Offer::Rejected(e);
+        }
+        if let Err(e) = b.validate(&self.dims) {
+            self.reject(&e);
+            if b.origin_is_sound() {
+                self.refuse(&b, &e.to_string());
+            }
+            return Offer::Rejected(e);
+        }
         let n = b.len();
         let must_wait = self.cfg.lockstep || !self.pending.is_empty() || !self.insert_allowed(n);
         if must_wait {
@@ -196,6 +222,14 @@ impl ReplayState {
         }
     }
 
+    /// Charges a refused batch to its origin (and logs the refusal, so that a restart
+    /// does not reopen the seqs the worker has since dropped).
+    fn refuse(&mut self, b: &TransitionBatch, reason: &str) {
+        let lim = self.cfg.limits();
+        self.origins.raise_floor(&b.worker, b.epoch, b.floor);
+        self.origins.refuse(&b.worker, b.epoch, &b.seq, reason, &lim);
+    }
+
     fn log(&mut self, payload: &[u8]) {
         if let Some(p) = &mut self.persist {
             if let Err(e) = p.append(payload) {
@@ -208,12 +242,16 @@ impl ReplayState {
     /// Stores the new transitions of a batch; returns (new, duplicates).
     fn store(&mut self, b: &TransitionBatch) -> (usize, usize) {
         let (mut new, mut dup) = (0, 0);
+        let lim = self.cfg.limits();
+        self.origins.raise_floor(&b.worker, b.epoch, b.floor);
         for k in 0..b.len() {
-            if self.origins.admit(&b.worker, b.epoch, b.seq[k]) {
-                self.table.push_from(b, k, stream_id(&b.worker, b.epoch, b.env_slot[k]));
-                new += 1;
-            } else {
-                dup += 1;
+            match self.origins.admit(&b.worker, b.epoch, b.seq[k], &lim) {
+                Admit::New => {
+                    self.table.push_from(b, k, stream_id(&b.worker, b.epoch, b.env_slot[k]));
+                    new += 1;
+                }
+                Admit::Duplicate => dup += 1,
+                Admit::Deferred => *self.rejected.entry("deferred").or_insert(0) += 1,
             }
         }
         self.limiter.inserted(new as u64);
@@ -318,6 +356,7 @@ impl ReplayState {
             batches_served: self.batches_served,
             duplicates: self.origins.duplicates(),
             gaps: self.origins.gaps(),
+            refused: self.origins.refused(),
             rejected: self.rejected.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
             pending: self.pending_items as u64,
             accepting: self.accepting(),
@@ -325,7 +364,7 @@ impl ReplayState {
                 .origins
                 .streams
                 .iter()
-                .map(|((w, e), s)| OriginStats { worker: w.clone(), epoch: *e, watermark: s.next, inserted: s.inserted, duplicates: s.duplicates, gaps: s.gaps() })
+                .map(|((w, e), s)| OriginStats { worker: w.clone(), epoch: *e, watermark: s.next, inserted: s.inserted, duplicates: s.duplicates, gaps: s.gaps(), refused: s.refused, lost: s.lost, refusals: s.refusals.iter().cloned().collect() })
                 .collect(),
         }
     }
@@ -372,6 +411,7 @@ mod tests {
         TransitionBatch {
             worker: worker.into(),
             epoch,
+            floor: 0,
             obs_dim: 3,
             act_dim: 2,
             seq: seqs.clone().collect(),
@@ -396,9 +436,9 @@ mod tests {
     #[test]
     fn exactly_once_and_limited() {
         let (mut s, _) = ReplayState::open(cfg(None), D, 1).unwrap();
-        assert_eq!(s.offer(&encode(&batch("a", 0, 0..8))), Offer::Stored { new: 8, duplicates: 0 });
-        assert_eq!(s.offer(&encode(&batch("a", 0, 4..12))), Offer::Stored { new: 4, duplicates: 4 });
-        assert!(matches!(s.offer(b"junk"), Offer::Rejected(_)));
+        assert_eq!(s.offer(None, &encode(&batch("a", 0, 0..8))), Offer::Stored { new: 8, duplicates: 0 });
+        assert_eq!(s.offer(None, &encode(&batch("a", 0, 4..12))), Offer::Stored { new: 4, duplicates: 4 });
+        assert!(matches!(s.offer(None, b"junk"), Offer::Rejected(_)));
         assert_eq!(s.stats().rejected, vec![("too_short".to_string(), 1)]);
         let req = SampleRequest { batch: 4, table: TableKind::Uniform, seed: Some(3), wait_for_inserted: 0 };
         // 12 items, spi 2: diff 24, min_diff 0: six batches of 4 allowed... then held back.
@@ -411,7 +451,7 @@ mod tests {
         let mut seq = 12;
         let mut pending = 0;
         for _ in 0..10 {
-            if s.offer(&encode(&batch("a", 0, seq..seq + 5))) == Offer::Pending {
+            if s.offer(None, &encode(&batch("a", 0, seq..seq + 5))) == Offer::Pending {
                 pending += 1;
             }
             seq += 5;
@@ -425,11 +465,40 @@ mod tests {
     }
 
     #[test]
+    fn refusals_are_charged_to_the_origin_that_sent_them() {
+        let (mut s, _) = ReplayState::open(cfg(None), D, 1).unwrap();
+        s.offer(Some("a"), &encode(&batch("a", 0, 0..4)));
+        // Invalid content from a sound origin: refused, charged, the watermark passes it.
+        let mut bad = batch("a", 0, 4..8);
+        bad.logp = F32s(vec![0.0; 2]);
+        assert!(matches!(s.offer(Some("a"), &encode(&bad)), Offer::Rejected(_)));
+        let o = &s.stats().origins[0];
+        assert_eq!((o.watermark, o.inserted, o.refused), (8, 4, 4), "{o:?}");
+        assert!(o.refusals[0].reason.contains("logp"), "{o:?}");
+        // A batch claiming another worker's origin on this key: refused, charged to nobody.
+        assert!(matches!(s.offer(Some("b"), &encode(&batch("a", 0, 8..12))), Offer::Rejected(_)));
+        assert_eq!(s.stats().origins[0].watermark, 8);
+        assert_eq!(s.stats().rejected.iter().find(|(k, _)| k == "origin_mismatch").map(|(_, v)| *v), Some(1));
+        assert_eq!(s.stats().gaps, 0);
+    }
+
+    #[test]
+    fn a_floor_above_what_the_server_has_counts_as_lost_and_does_not_stall() {
+        // A server that lost its data sees a worker that already dropped seqs 0..100.
+        let (mut s, _) = ReplayState::open(cfg(None), D, 1).unwrap();
+        let mut b = batch("a", 3, 100..110);
+        b.floor = 100;
+        assert_eq!(s.offer(Some("a"), &encode(&b)), Offer::Stored { new: 10, duplicates: 0 });
+        let o = &s.stats().origins[0];
+        assert_eq!((o.watermark, o.lost, o.gaps), (110, 100, 100));
+    }
+
+    #[test]
     fn same_seed_same_sample() {
         let (mut a, _) = ReplayState::open(cfg(None), D, 1).unwrap();
         let (mut b, _) = ReplayState::open(cfg(None), D, 2).unwrap();
         for s in [&mut a, &mut b] {
-            s.offer(&encode(&batch("a", 0, 0..50)));
+            s.offer(None, &encode(&batch("a", 0, 0..50)));
         }
         let req = SampleRequest { batch: 16, table: TableKind::Uniform, seed: Some(99), wait_for_inserted: 0 };
         assert_eq!(a.try_sample(&req), b.try_sample(&req));
@@ -441,11 +510,11 @@ mod tests {
         let c = cfg(Some(dir.path().to_path_buf()));
         {
             let (mut s, _) = ReplayState::open(c.clone(), D, 1).unwrap();
-            s.offer(&encode(&batch("a", 0, 0..20)));
+            s.offer(None, &encode(&batch("a", 0, 0..20)));
             let (g, body) = s.snapshot_body().unwrap();
             Persistence::write_snapshot(dir.path(), g, &body).unwrap();
-            s.offer(&encode(&batch("a", 0, 20..30)));
-            s.offer(&encode(&batch("b", 1, 0..5)));
+            s.offer(None, &encode(&batch("a", 0, 20..30)));
+            s.offer(None, &encode(&batch("b", 1, 0..5)));
             s.flush();
         }
         let (s, report) = ReplayState::open(c.clone(), D, 1).unwrap();

@@ -239,6 +239,7 @@ mod tests {
         TransitionBatch {
             worker: worker.into(),
             epoch: 0,
+            floor: 0,
             obs_dim: 3,
             act_dim: 2,
             seq: seqs.clone().collect(),

@@ -37,7 +37,9 @@ pub struct RolloutConfig {
     /// Environments stepped together (M).
     pub envs: usize,
     pub noise: NoiseConfig,
-    /// Uniform random actions for this many steps per worker, and until the first weights.
+    /// DDPG variants: uniform random actions for this many steps per worker, and until
+    /// the first weights. PPO has no warm-up: on-policy data comes from its own policy,
+    /// so a PPO worker waits for the first weights.
     pub warmup_steps: u64,
     pub pool: PoolConfig,
 }
@@ -62,6 +64,8 @@ pub fn obs_input<'a>(s: &Sensors<'a>) -> ObsInput<'a> {
 pub struct Rollout {
     cfg: RolloutConfig,
     obs_cfg: ObsConfig,
+    /// PPO: actions are sampled from the policy and every transition carries its log-prob.
+    on_policy: bool,
     zd: usize,
     ad: usize,
     pub worker: String,
@@ -101,6 +105,7 @@ impl Rollout {
         let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
         let mut r = Rollout {
             obs_cfg: arch.obs.clone(),
+            on_policy: arch.variant.is_ppo(),
             zd,
             ad,
             worker: worker.to_string(),
@@ -155,6 +160,11 @@ impl Rollout {
         self.envs.len()
     }
 
+    /// Whether `step` can run: an on-policy worker needs its policy first.
+    pub fn ready(&self) -> bool {
+        !(self.on_policy && self.policy.is_none())
+    }
+
     /// Success rate and mean return over the last 100 episodes.
     pub fn recent(&self) -> (f32, f32, usize) {
         let n = self.recent.len();
@@ -171,17 +181,19 @@ impl Rollout {
         self.finished.drain(..).collect()
     }
 
-    /// Steps every environment once and appends their M transitions to `out`.
+    /// Steps every environment once and appends their M transitions to `out`. Every
+    /// batch is consistent: the log-prob column is there for every transition of an
+    /// on-policy worker and for none of an off-policy one.
     pub fn step(&mut self, out: &mut TransitionBatch) {
+        assert!(self.ready(), "an on-policy rollout steps only with a policy");
         let (m, zd, ad) = (self.envs.len(), self.zd, self.ad);
-        let random = self.policy.is_none() || self.env_steps < self.cfg.warmup_steps;
+        let random = !self.on_policy && (self.policy.is_none() || self.env_steps < self.cfg.warmup_steps);
         let version = self.policy_version().unwrap_or(0);
         if random {
             self.acts.iter_mut().for_each(|a| *a = self.rng.random_range(-1.0..1.0));
-            self.logp.iter_mut().for_each(|l| *l = 0.0);
         } else {
             let p = self.policy.as_mut().unwrap();
-            if p.arch.variant.is_ppo() {
+            if self.on_policy {
                 p.sample(&self.obs, &self.prev, &mut self.acts, &mut self.logp, &mut self.rng);
             } else {
                 p.act(&self.obs, &self.prev, &mut self.acts);
@@ -197,7 +209,7 @@ impl Rollout {
         }
         let actions: Vec<[f32; 2]> = (0..m).map(|i| [self.acts[i * ad], self.acts[i * ad + 1.min(ad - 1)]]).collect();
         let results: Vec<_> = self.envs.step(&actions).to_vec();
-        let ppo = self.policy.as_ref().is_some_and(|p| p.arch.variant.is_ppo());
+        let ppo = self.on_policy;
         for (i, r) in results.iter().enumerate() {
             let s = self.envs.envs[i].sensors();
             raw_state(&self.obs_cfg, &obs_input(&s), &mut self.raw);
@@ -248,5 +260,51 @@ impl Rollout {
     /// An empty batch with this worker's origin filled in.
     pub fn empty_batch(&self) -> TransitionBatch {
         TransitionBatch { worker: self.worker.clone(), epoch: self.epoch, obs_dim: self.zd as u32, act_dim: self.ad as u32, ..Default::default() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use navrl_policy::{Ddpg, Ppo, Variant};
+    use navrl_proto::{decode, encode, Dims};
+
+    fn small(variant: Variant) -> Arch {
+        Arch { variant, hidden: 16, latent: 8, ..Arch::default() }
+    }
+
+    fn policy(arch: &Arch, version: u64) -> Policy {
+        let b = if arch.variant.is_ppo() { Ppo::<f32>::new(arch.clone(), Default::default(), 1).export_policy(version) } else { Ddpg::<f32>::new(arch.clone(), Default::default(), 1).export_policy(version) };
+        Policy::from_bundle(&b, Some(arch)).unwrap()
+    }
+
+    /// A batch that spans warm-up and policy switches must pass the replay server's checks.
+    fn check(arch: &Arch, b: &TransitionBatch) {
+        let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
+        decode::<TransitionBatch>(&encode(b), &dims).unwrap_or_else(|e| panic!("{:?}: {e}", arch.variant));
+    }
+
+    #[test]
+    fn batches_are_consistent_across_warmup_and_switches() {
+        for variant in [Variant::Ppo, Variant::Full] {
+            let arch = small(variant);
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 6, pool: PoolConfig { initial: 1, capacity: 1, grow_every: 1000 }, ..Default::default() };
+            let mut r = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+            let mut b = r.empty_batch();
+            if variant.is_ppo() {
+                assert!(!r.ready(), "PPO waits for its policy");
+            } else {
+                // Warm-up without a policy, then with one, in the same batch.
+                r.step(&mut b);
+            }
+            r.set_policy(policy(&arch, 1));
+            for _ in 0..4 {
+                r.step(&mut b);
+            }
+            r.set_policy(policy(&arch, 2));
+            r.step(&mut b);
+            assert_eq!(b.logp.len(), if variant.is_ppo() { b.len() } else { 0 }, "{variant:?}");
+            check(&arch, &b);
+        }
     }
 }

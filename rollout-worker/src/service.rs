@@ -72,8 +72,45 @@ pub struct WorkerSummary {
     pub stats: WorkerStats,
     /// Transitions produced (every seq handed out).
     pub produced: u64,
-    /// Transitions acknowledged by the replay server.
+    /// Transitions the replay server stored (`stats.acknowledged`).
     pub acknowledged: u64,
+    /// Transitions it refused for invalid content (`stats.refused`).
+    pub refused: u64,
+}
+
+/// The replay server's word on this worker's origin.
+#[derive(Clone, Debug, Default)]
+struct Acks {
+    /// Every seq below it is resolved (stored, refused or lost): the buffer may drop it.
+    watermark: u64,
+    refused: u64,
+    lost: u64,
+    /// Stored for good: the most the server has reported (a restarted server without
+    /// its data counts again from the worker's floor).
+    stored: u64,
+}
+
+impl Acks {
+    fn acknowledged(&self) -> u64 {
+        self.stored
+    }
+
+    /// Takes in the origin's stats; logs refusals not seen before.
+    fn update(&mut self, id: &str, o: &navrl_proto::OriginStats) -> bool {
+        if o.refused > self.refused {
+            let fresh = o.refused - self.refused;
+            for r in o.refusals.iter().filter(|r| r.last >= self.watermark) {
+                tracing::warn!("worker {id}: replay server refused {} transitions (seq {}..={}): {}", r.count, r.first, r.last, r.reason);
+            }
+            tracing::warn!("worker {id}: {fresh} transitions refused ({} so far); they are not acknowledged", o.refused);
+        }
+        let moved = o.watermark > self.watermark;
+        self.watermark = self.watermark.max(o.watermark);
+        self.refused = self.refused.max(o.refused);
+        self.lost = o.lost;
+        self.stored = self.stored.max(o.watermark.saturating_sub(o.refused + o.lost));
+        moved
+    }
 }
 
 struct Pending {
@@ -134,7 +171,8 @@ pub async fn run(
 
     let mut unacked: VecDeque<Pending> = VecDeque::new();
     let mut unacked_items = 0usize;
-    let (mut sent, mut resent, mut watermark, mut produced) = (0u64, 0u64, 0u64, 0u64);
+    let (mut sent, mut resent, mut produced) = (0u64, 0u64, 0u64);
+    let mut acks = Acks::default();
     let mut replay_up = false;
     let mut accepting = true;
     let mut last_progress = Instant::now();
@@ -151,11 +189,13 @@ pub async fn run(
                 env_done = true;
             }
             b = batch_rx.recv() => {
-                let Some(b) = b else {
+                let Some(mut b) = b else {
                     // The env thread ended (stopped or reached max_env_steps).
                     break;
                 };
                 produced = produced.max(b.seq.last().map(|s| s + 1).unwrap_or(produced));
+                // Everything below the oldest batch still held was acknowledged and dropped.
+                b.floor = unacked.front().map(|p| p.first).unwrap_or(b.seq[0]);
                 let p = Pending { first: b.seq[0], last: *b.seq.last().unwrap(), payload: encode(&b), sent_at: None };
                 unacked_items += b.len();
                 unacked.push_back(p);
@@ -192,11 +232,11 @@ pub async fn run(
                 let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) else { continue };
                 accepting = st.accepting;
                 if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch) {
-                    if o.watermark > watermark {
-                        watermark = o.watermark;
+                    if acks.update(&id, o) {
                         last_progress = Instant::now();
                     }
                 }
+                let watermark = acks.watermark;
                 while unacked.front().is_some_and(|p| p.last < watermark) {
                     let p = unacked.pop_front().unwrap();
                     unacked_items -= (p.last - p.first + 1) as usize;
@@ -210,7 +250,7 @@ pub async fn run(
                     sent += first;
                     last_progress = Instant::now();
                 }
-                let st = worker_stats(&id, epoch, &ctl, sent, resent, unacked_items, current_version, newest_seen, t0);
+                let st = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, current_version, newest_seen, t0);
                 let _ = stats_pub.put(encode(&Stats::Worker(st))).await;
             }
         }
@@ -224,22 +264,22 @@ pub async fn run(
         if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(200), replay_stats.recv_async()).await {
             if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
                 if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch) {
-                    watermark = watermark.max(o.watermark);
+                    acks.update(&id, o);
                 }
             }
         }
-        while unacked.front().is_some_and(|p| p.last < watermark) {
+        while unacked.front().is_some_and(|p| p.last < acks.watermark) {
             let p = unacked.pop_front().unwrap();
             unacked_items -= (p.last - p.first + 1) as usize;
         }
     }
     let _ = env.join();
-    let stats = worker_stats(&id, epoch, &ctl, sent, resent, unacked_items, current_version, newest_seen, t0);
+    let stats = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, current_version, newest_seen, t0);
     let _ = stats_pub.put(encode(&Stats::Worker(stats.clone()))).await;
     if unacked_items > 0 {
         tracing::warn!("worker {id}: stopping with {unacked_items} transitions unacknowledged");
     }
-    Ok(WorkerSummary { stats, produced, acknowledged: watermark })
+    Ok(WorkerSummary { stats, produced, acknowledged: acks.acknowledged(), refused: acks.refused })
 }
 
 /// Sends every unacknowledged batch again; returns (batches' transitions, of which first sends).
@@ -283,7 +323,7 @@ fn adopt(bytes: &[u8], dims: &Dims, arch: &Arch, current: &mut u64, newest: &mut
 }
 
 #[allow(clippy::too_many_arguments)]
-fn worker_stats(id: &str, epoch: u64, ctl: &Control, sent: u64, resent: u64, buffered: usize, current: u64, newest: u64, t0: Instant) -> WorkerStats {
+fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64, u64, &Acks), buffered: usize, current: u64, newest: u64, t0: Instant) -> WorkerStats {
     let steps = ctl.env_steps.load(Ordering::Relaxed);
     WorkerStats {
         worker: id.to_string(),
@@ -292,6 +332,8 @@ fn worker_stats(id: &str, epoch: u64, ctl: &Control, sent: u64, resent: u64, buf
         episodes: ctl.episodes.load(Ordering::Relaxed),
         sent,
         resent,
+        acknowledged: acks.acknowledged(),
+        refused: acks.refused,
         buffered: buffered as u64,
         policy_version: current,
         policy_lag: newest.saturating_sub(current),
@@ -323,7 +365,7 @@ fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut poli
                 std::thread::sleep(Duration::from_millis(1));
                 continue;
             }
-        } else if ctl.paused.load(Ordering::Relaxed) {
+        } else if ctl.paused.load(Ordering::Relaxed) || !rollout.ready() {
             std::thread::sleep(Duration::from_millis(2));
             continue;
         }

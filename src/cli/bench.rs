@@ -316,6 +316,7 @@ async fn replay(b: ReplayBench) -> Result<()> {
     let mut batch = TransitionBatch {
         worker: "w0".into(),
         epoch: 1,
+        floor: 0,
         obs_dim: o as u32,
         act_dim: a as u32,
         seq: vec![0; n],

@@ -106,6 +106,12 @@ impl NavrlConfig {
         if self.worker.publish_every == 0 {
             return Err("`worker.publish_every` must be at least 1".into());
         }
+        if (self.worker.buffer_limit + self.worker.publish_every) as u64 >= self.replay.dedup_window {
+            return Err(format!("`worker.buffer_limit` ({}) plus a batch must stay below `replay.dedup_window` ({}): the replay server would not track what the worker resends", self.worker.buffer_limit, self.replay.dedup_window));
+        }
+        if self.replay.dedup_max_ranges == 0 {
+            return Err("`replay.dedup_max_ranges` must be at least 1".into());
+        }
         for e in self.net.listen.iter().chain(&self.net.connect) {
             NetConfig::check_endpoint(e).map_err(|e| e.to_string())?;
         }

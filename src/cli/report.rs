@@ -71,6 +71,14 @@ pub fn learning_curves(run_dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Transport accounting of the run, one line.
+fn replay_line(out: &TrainOutcome) -> String {
+    let Some(r) = &out.replay else { return String::new() };
+    let acked: u64 = out.workers.iter().map(|w| w.acknowledged).sum();
+    let refused: u64 = out.workers.iter().map(|w| w.refused).sum();
+    format!("Replay: {} transitions stored, {} duplicates, {} gaps, {} refused; workers saw {} acknowledged and {} refused.\n", r.inserted, r.duplicates, r.gaps, r.refused, acked, refused)
+}
+
 /// Final evaluation of `policy` and DWA on the first `n` test scenarios.
 pub fn final_eval(cfg_env: &EnvConfig, policy: navrl_policy::Policy, n: usize) -> anyhow::Result<(Vec<EpisodeMetrics>, Vec<EpisodeMetrics>, Vec<Arc<navrl_sim::Scenario>>)> {
     let sc = split_scenarios(Split::Test, n)?;
@@ -123,14 +131,14 @@ pub fn write_outputs(cfg: &NavrlConfig, run_dir: &Path, out: &TrainOutcome) -> a
         "updates": core.updates,
         "policy_version": core.version,
         "weights": chosen,
-        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "sampled": r.sampled, "duplicates": r.duplicates, "gaps": r.gaps})),
+        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "sampled": r.sampled, "duplicates": r.duplicates, "gaps": r.gaps, "refused": r.refused})),
         "test": sl,
         "dwa": sd,
     });
     std::fs::write(run_dir.join("summary.json"), serde_json::to_string_pretty(&summary)?)?;
     let md = format!(
-        "# navrl run `{}`\n\nVariant `{}`, stopped by {} after {:.1} min: {} updates, {} environment steps.\nWeights: {}.\n\nHeld-out test split, {} scenarios x 12 legs, same episodes for both:\n\n{}\nFiles: `policy.safetensors` (the weights above), `last_policy.safetensors`, `eval.csv` (evaluations during training), `eval_final.csv` (every final episode), `success.png` / `return.png` (learning curves), `episode.png`, `checkpoints/`.\n",
-        cfg.run.name, cfg.arch.variant.name(), out.stopped_by, out.wall_s / 60.0, core.updates, out.env_steps, chosen, cfg.run.final_eval_scenarios, table
+        "# navrl run `{}`\n\nVariant `{}`, stopped by {} after {:.1} min: {} updates, {} environment steps.\nWeights: {}.\n{}\nHeld-out test split, {} scenarios x 12 legs, same episodes for both:\n\n{}\nFiles: `policy.safetensors` (the weights above), `last_policy.safetensors`, `eval.csv` (evaluations during training), `eval_final.csv` (every final episode), `success.png` / `return.png` (learning curves), `episode.png`, `checkpoints/`.\n",
+        cfg.run.name, cfg.arch.variant.name(), out.stopped_by, out.wall_s / 60.0, core.updates, out.env_steps, chosen, replay_line(out), cfg.run.final_eval_scenarios, table
     );
     std::fs::write(run_dir.join("summary.md"), &md)?;
     println!("{md}");

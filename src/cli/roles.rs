@@ -116,7 +116,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
         let st = navrl_replay::run(s.clone(), cfg.replay.clone(), dims, keys, id, cfg.run.seed, None, shutdown_signal()).await?;
-        println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "origins": st.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark})).collect::<Vec<_>>()}));
+        println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "refused": st.refused, "origins": st.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "gaps": o.gaps, "refused": o.refused})).collect::<Vec<_>>()}));
         close_session(s).await;
         Ok(())
     })
@@ -157,7 +157,7 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
         let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), shutdown_signal()).await?;
-        println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
+        println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
         close_session(s).await;
         Ok(())
     })

@@ -157,8 +157,8 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         "stopped_by": out.stopped_by,
         "updates": out.core.as_ref().map(|c| c.updates),
         "policy_version": out.core.as_ref().map(|c| c.version),
-        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "duplicates": r.duplicates, "gaps": r.gaps, "origins": r.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "gaps": o.gaps})).collect::<Vec<_>>()})),
-        "workers": out.workers.iter().map(|w| serde_json::json!({"worker": w.stats.worker, "epoch": w.stats.epoch, "produced": w.produced, "sent": w.stats.sent, "acknowledged": w.acknowledged, "policy_version": w.stats.policy_version})).collect::<Vec<_>>(),
+        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "duplicates": r.duplicates, "gaps": r.gaps, "refused": r.refused, "origins": r.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "gaps": o.gaps, "refused": o.refused})).collect::<Vec<_>>()})),
+        "workers": out.workers.iter().map(|w| serde_json::json!({"worker": w.stats.worker, "epoch": w.stats.epoch, "produced": w.produced, "sent": w.stats.sent, "acknowledged": w.acknowledged, "refused": w.refused, "policy_version": w.stats.policy_version})).collect::<Vec<_>>(),
     }));
     if out.core.is_some() && cfg.run.final_eval_scenarios > 0 {
         report::write_outputs(&cfg, &run_dir, &out)?;
@@ -268,6 +268,9 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
         }
     });
     let alive = monitor.liveliness().declare_subscriber(format!("navrl/{}/alive/**", keys.run())).history(true).await.map_err(z)?;
+    // Set once this process stops its own roles: their departures are expected then.
+    let stopping = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stopping_seen = stopping.clone();
     let alive_task = tokio::spawn(async move {
         while let Ok(s) = alive.recv_async().await {
             let joined = s.kind() == zenoh::sample::SampleKind::Put;
@@ -276,6 +279,8 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             let (role, id) = (parts.get(3).copied().unwrap_or("?"), parts.get(4).copied().unwrap_or("?"));
             if joined {
                 tracing::info!("{role} {id} joined");
+            } else if stopping_seen.load(Ordering::Relaxed) {
+                tracing::info!("{role} {id} stopped");
             } else {
                 tracing::warn!("{role} {id} left (liveliness token gone)");
             }
@@ -315,6 +320,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     bar.finish_and_clear();
 
     // Orderly stop: workers flush, the learner checkpoints, the replay server snapshots.
+    stopping.store(true, Ordering::Relaxed);
     for tx in worker_stops {
         let _ = tx.send(());
     }
