@@ -1,180 +1,258 @@
-//! The on-robot decision with its safety watchdog, free of networking.
-//!
-//! Every control period: sensor frame -> raw state -> stack -> normalise -> encode ->
-//! act, then the velocity increments become a velocity command. The watchdog stops the
-//! robot (zero velocities, `safe_stop` with the reason) whenever it cannot trust the
-//! decision: no weights yet, a stale or malformed frame, an obstacle inside the
-//! emergency distance ahead, or a non-finite policy output.
+//! The on-robot decision, free of networking: observation -> raw state (eq. 1) ->
+//! stack (eq. 3) -> normalise (eq. 2) -> encode -> act, then the velocity increments
+//! become a velocity command within the robot's limits. A decision the robot cannot
+//! trust is a [`Stop`] with its reason instead.
 
+use crate::config::RobotConfig;
+use crate::inputs::Scan;
 use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
 use navrl_policy::Policy;
-use navrl_proto::{Command, SensorFrame};
-use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RobotConfig {
-    /// Control period (s): 20 Hz on the paper's platform.
-    pub control_period: f32,
-    /// A frame older than this (ms) stops the robot.
-    pub stale_ms: u64,
-    /// A return closer than this within +-30 degrees ahead stops forward motion (m).
-    pub emergency_distance: f32,
-    /// Limits the increments are scaled by: the training robot's accelerations, but no
-    /// reverse on a real robot (its scan does not see behind it) and the field test's
-    /// 0.8 m/s top speed.
-    pub v_min: f32,
-    pub v_max: f32,
-    pub w_max: f32,
-    pub a_max: f32,
-    pub alpha_max: f32,
+/// Why the robot is commanded to stand still.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Stop {
+    NoWeights,
+    /// No scan (or no odometry) received for this long (ms), measured on arrival;
+    /// None: none received yet.
+    NoScan(Option<u64>),
+    NoOdom(Option<u64>),
+    /// The scan's header stamp is this far (ms) behind the robot's clock.
+    StaleStamp(u64),
+    /// A refused input (topic and reason).
+    Malformed(String),
+    /// A return this close (m) ahead, in the direction of travel.
+    Obstacle(f32),
+    /// NaN readings ahead (REP 117: blocked, never free).
+    NanAhead(usize),
+    NonFiniteOutput,
+    /// The decision took this long (us), more than the control period.
+    Overrun(u64),
+    /// The plan's frame cannot be related to the odometry's.
+    Frame(String),
+    NoGoal,
+    GoalReached,
 }
 
-impl Default for RobotConfig {
-    fn default() -> Self {
-        RobotConfig { control_period: 0.05, stale_ms: 150, emergency_distance: 0.25, v_min: 0.0, v_max: 0.8, w_max: 2.0, a_max: 1.5, alpha_max: 6.0 }
+impl Stop {
+    /// Stable counter label.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Stop::NoWeights => "no_weights",
+            Stop::NoScan(_) => "no_scan",
+            Stop::NoOdom(_) => "no_odom",
+            Stop::StaleStamp(_) => "stale_stamp",
+            Stop::Malformed(_) => "malformed_input",
+            Stop::Obstacle(_) => "obstacle",
+            Stop::NanAhead(_) => "nan_ahead",
+            Stop::NonFiniteOutput => "non_finite_output",
+            Stop::Overrun(_) => "overrun",
+            Stop::Frame(_) => "frame",
+            Stop::NoGoal => "no_goal",
+            Stop::GoalReached => "goal_reached",
+        }
     }
+
+    pub fn describe(&self, cfg: &RobotConfig) -> String {
+        match self {
+            Stop::NoWeights => "no weights received yet".into(),
+            Stop::NoScan(Some(ms)) => format!("no scan for {ms} ms (limit {})", cfg.stale_ms),
+            Stop::NoScan(None) => "no scan received yet".into(),
+            Stop::NoOdom(Some(ms)) => format!("no odometry for {ms} ms (limit {})", cfg.stale_ms),
+            Stop::NoOdom(None) => "no odometry received yet".into(),
+            Stop::StaleStamp(ms) => format!("scan stamped {ms} ms behind the robot's clock (limit {})", cfg.stale_ms),
+            Stop::Malformed(why) => format!("refused input: {why}"),
+            Stop::Obstacle(d) => format!("obstacle {d:.2} m ahead (emergency distance {})", cfg.emergency_distance),
+            Stop::NanAhead(n) => format!("{n} NaN readings ahead (REP 117: treated as blocked)"),
+            Stop::NonFiniteOutput => "policy output is not finite".into(),
+            Stop::Overrun(us) => format!("decision took {us} us, over the {:.0} ms period", cfg.control_period * 1e3),
+            Stop::Frame(why) => format!("cannot place the robot in the plan's frame: {why}"),
+            Stop::NoGoal => "no plan or goal received".into(),
+            Stop::GoalReached => "goal reached".into(),
+        }
+    }
+
+    /// Safety stops, as opposed to having arrived.
+    pub fn is_safety(&self) -> bool {
+        !matches!(self, Stop::GoalReached)
+    }
+}
+
+/// What the decision sees, in the goal's frame.
+pub struct Observation<'a> {
+    /// x, y, heading.
+    pub pose: [f32; 3],
+    /// v, omega (measured).
+    pub velocity: [f32; 2],
+    /// The local goal (the carrot).
+    pub goal: [f32; 2],
+    pub scan: &'a Scan,
+    /// Episode boundary: forget the history.
+    pub reset: bool,
 }
 
 pub struct Controller {
     pub cfg: RobotConfig,
-    pub policy: Option<Policy>,
+    policy: Option<Policy>,
     stack: FrameStack,
     s: Vec<f32>,
     z: Vec<f32>,
     prev_action: [f32; 2],
-    /// Decisions taken and watchdog stops, for stats.
-    pub decisions: u64,
-    pub stops: u64,
-}
-
-fn stop(stamp_ns: u64, version: u64, reason: &str) -> Command {
-    Command { stamp_ns, v: 0.0, w: 0.0, policy_version: version, safe_stop: true, reason: reason.to_string() }
 }
 
 impl Controller {
     pub fn new(cfg: RobotConfig) -> Self {
-        Controller { cfg, policy: None, stack: FrameStack::new(1), s: vec![], z: vec![], prev_action: [0.0; 2], decisions: 0, stops: 0 }
+        Controller { cfg, policy: None, stack: FrameStack::new(1), s: vec![], z: vec![], prev_action: [0.0; 2] }
     }
 
-    /// Installs a policy (the caller checked version order); resets the history.
-    pub fn set_policy(&mut self, p: Policy) {
+    /// Installs a policy (version order is the installer's business); resets the
+    /// history. Returns the previous policy, so the caller can drop it elsewhere.
+    pub fn set_policy(&mut self, p: Policy) -> Option<Policy> {
         let sd = p.arch.obs.state_dim();
         if self.s.len() != sd {
             self.s = vec![0.0; sd];
             self.z = vec![0.0; 2 * sd];
             self.stack = FrameStack::new(sd);
         }
-        self.policy = Some(p);
+        self.stack.reset();
+        self.prev_action = [0.0; 2];
+        self.policy.replace(p)
     }
 
     pub fn version(&self) -> u64 {
         self.policy.as_ref().map(|p| p.version).unwrap_or(0)
     }
 
-    /// The command for a frame received `age_ms` ago.
-    pub fn decide(&mut self, f: &SensorFrame, age_ms: u64) -> Command {
-        let version = self.version();
-        let bad = |c: &mut Controller, why: &str| {
-            c.stops += 1;
-            c.prev_action = [0.0; 2];
-            stop(f.stamp_ns, version, why)
-        };
-        if age_ms > self.cfg.stale_ms {
-            return bad(self, &format!("sensor frame is {age_ms} ms old (limit {})", self.cfg.stale_ms));
-        }
-        if let Err(e) = navrl_proto::Message::validate(f, &navrl_proto::Dims { obs_dim: 0, act_dim: 0 }) {
-            return bad(self, &format!("malformed sensor frame: {e}"));
+    pub fn has_policy(&self) -> bool {
+        self.policy.is_some()
+    }
+
+    /// Forgets the history: the next state is stacked with itself.
+    pub fn reset(&mut self) {
+        self.stack.reset();
+        self.prev_action = [0.0; 2];
+    }
+
+    /// A velocity command `(v, w)`, or why not. Allocates nothing.
+    pub fn decide(&mut self, o: &Observation) -> Result<(f32, f32), Stop> {
+        if o.reset {
+            self.reset();
         }
         let Some(policy) = self.policy.as_mut() else {
-            return bad(self, "no weights received yet");
+            return Err(Stop::NoWeights);
         };
-        if f.reset {
-            self.stack.reset();
-            self.prev_action = [0.0; 2];
-        }
-        let scan = ScanView { angle_min: f.angle_min, angle_increment: f.angle_increment, range_min: f.range_min, range_max: f.range_max, ranges: &f.ranges.0 };
-        let inp = ObsInput { pose: f.pose, velocity: f.velocity, goal: f.goal, scan, prev_action: self.prev_action };
+        let sc = o.scan;
+        let scan = ScanView { angle_min: sc.angle_min, angle_increment: sc.angle_increment, range_min: sc.range_min, range_max: sc.range_max, ranges: &sc.ranges };
+        let inp = ObsInput { pose: o.pose, velocity: o.velocity, goal: o.goal, scan, prev_action: self.prev_action };
         raw_state(&policy.arch.obs, &inp, &mut self.s);
         self.stack.push(&self.s, &mut self.z);
         let a = policy.decide(&self.z, self.prev_action);
         if !(a[0].is_finite() && a[1].is_finite()) {
-            return bad(self, "policy output is not finite");
+            self.prev_action = [0.0; 2];
+            return Err(Stop::NonFiniteOutput);
         }
-        self.decisions += 1;
         let c = &self.cfg;
         let a = [a[0].clamp(-1.0, 1.0), a[1].clamp(-1.0, 1.0)];
-        let mut v = (f.velocity[0] + a[0] * c.a_max * c.control_period).clamp(c.v_min, c.v_max);
-        let w = (f.velocity[1] + a[1] * c.alpha_max * c.control_period).clamp(-c.w_max, c.w_max);
-        let front = front_min(f, 30f32.to_radians());
-        let mut cmd = Command { stamp_ns: f.stamp_ns, v, w, policy_version: version, safe_stop: false, reason: String::new() };
-        if front < c.emergency_distance && v > 0.0 {
-            // Turning in place stays allowed: it is how the robot gets out.
-            v = 0.0;
-            cmd.v = v;
-            cmd.safe_stop = true;
-            cmd.reason = format!("obstacle {front:.2} m ahead (emergency distance {})", c.emergency_distance);
-            self.stops += 1;
+        let v = (o.velocity[0] + a[0] * c.a_max * c.control_period).clamp(c.v_min, c.v_max);
+        let w = (o.velocity[1] + a[1] * c.alpha_max * c.control_period).clamp(-c.w_max, c.w_max);
+        if v > 0.0 {
+            let (front, nan) = front_min(sc, c.emergency_half_angle_deg.to_radians());
+            if nan > 0 {
+                self.prev_action = [0.0; 2];
+                return Err(Stop::NanAhead(nan));
+            }
+            if front < c.emergency_distance {
+                // Turning in place (v = 0) stays allowed at the next decision: it is how
+                // the robot gets out.
+                self.prev_action = [0.0; 2];
+                return Err(Stop::Obstacle(front));
+            }
         }
         self.prev_action = a;
-        cmd
+        Ok((v, w))
     }
 }
 
-/// Closest return within `half` of straight ahead (REP 117 readings cleaned).
-fn front_min(f: &SensorFrame, half: f32) -> f32 {
+/// Closest return within `half` of straight ahead (REP 117: -inf is at range_min,
+/// +inf is no return), and the NaN readings there.
+fn front_min(s: &Scan, half: f32) -> (f32, usize) {
+    let (pi, tau) = (std::f32::consts::PI, std::f32::consts::TAU);
     let mut m = f32::INFINITY;
-    for (i, r) in f.ranges.0.iter().enumerate() {
-        let a = f.angle_min + f.angle_increment * i as f32;
-        let a = (a + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU) - std::f32::consts::PI;
+    let mut nan = 0;
+    for (i, r) in s.ranges.iter().enumerate() {
+        let a = s.angle_min + s.angle_increment * i as f32;
+        let a = pi - (pi - a).rem_euclid(tau);
         if a.abs() <= half {
-            let r = if r.is_nan() { continue } else if *r == f32::NEG_INFINITY { 0.0 } else { *r };
-            m = m.min(r);
+            if r.is_nan() {
+                nan += 1;
+            } else if *r < s.range_min {
+                m = m.min(s.range_min);
+            } else {
+                m = m.min(*r);
+            }
         }
     }
-    m
+    (m, nan)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use navrl_policy::{Arch, Ddpg};
-    use navrl_proto::F32s;
 
-    fn frame(range: f32) -> SensorFrame {
-        SensorFrame {
-            stamp_ns: 1,
-            pose: [1.0, 1.0, 0.0],
-            velocity: [0.3, 0.0],
-            goal: [5.0, 1.0],
-            angle_min: -std::f32::consts::PI,
-            angle_increment: std::f32::consts::TAU / 180.0,
-            range_min: 0.0,
-            range_max: 6.0,
-            ranges: F32s(vec![range; 180]),
-            reset: false,
-        }
+    fn scan(range: f32) -> Scan {
+        Scan { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.05, range_max: 6.0, ranges: vec![range; 180], ..Default::default() }
     }
 
-    fn policy() -> Policy {
+    /// A policy that wants to accelerate (output bias towards +1).
+    fn policy(version: u64) -> Policy {
+        let (arch, mut d) = learner();
+        d.actor.body.layers.last_mut().unwrap().b.as_mut().unwrap().value.iter_mut().for_each(|b| *b = 5.0);
+        Policy::from_bundle(&d.export_policy(version), Some(&arch)).unwrap()
+    }
+
+    /// Finite weights whose output is not: +-3e38 overflows the first layer to +-inf,
+    /// and the second layer's mixed signs turn inf - inf into NaN.
+    pub(crate) fn overflowing_policy(version: u64) -> Policy {
+        let (arch, mut d) = learner();
+        d.actor.body.layers[0].w.value.iter_mut().enumerate().for_each(|(k, w)| *w = if k % 3 == 0 { -3e38 } else { 3e38 });
+        d.actor.body.layers[1].w.value.iter_mut().enumerate().for_each(|(k, w)| *w = if k % 2 == 0 { -1.0 } else { 1.0 });
+        Policy::from_bundle(&d.export_policy(version), Some(&arch)).unwrap()
+    }
+
+    fn learner() -> (Arch, Ddpg<f32>) {
         let arch = Arch { hidden: 16, latent: 8, ..Arch::default() };
-        Policy::from_bundle(&Ddpg::<f32>::new(arch.clone(), Default::default(), 1).export_policy(3), Some(&arch)).unwrap()
+        let d = Ddpg::<f32>::new(arch.clone(), navrl_policy::DdpgConfig { deploy_target: false, ..Default::default() }, 1);
+        (arch, d)
+    }
+
+    fn obs(s: &Scan) -> Observation<'_> {
+        Observation { pose: [1.0, 1.0, 0.0], velocity: [0.3, 0.0], goal: [5.0, 1.0], scan: s, reset: false }
     }
 
     #[test]
-    fn watchdog_stops_for_every_reason() {
+    fn stops_for_every_reason_it_decides() {
         let mut c = Controller::new(RobotConfig::default());
-        let cmd = c.decide(&frame(3.0), 0);
-        assert!(cmd.safe_stop && cmd.reason.contains("no weights"));
-        c.set_policy(policy());
-        let ok = c.decide(&frame(3.0), 10);
-        assert!(!ok.safe_stop && ok.policy_version == 3, "{ok:?}");
-        assert!(ok.v >= 0.0 && ok.v <= 0.8);
-        assert!(c.decide(&frame(3.0), 1000).reason.contains("old"));
-        let mut nan = frame(3.0);
-        nan.pose[0] = f32::NAN;
-        assert!(c.decide(&nan, 0).reason.contains("malformed"));
-        let close = c.decide(&frame(0.1), 0);
-        assert!(close.safe_stop && close.v == 0.0 && close.reason.contains("ahead"));
+        assert_eq!(c.decide(&obs(&scan(3.0))), Err(Stop::NoWeights));
+        c.set_policy(policy(3));
+        let (v, _) = c.decide(&obs(&scan(3.0))).unwrap();
+        assert!(v > 0.3 && v <= 0.8, "{v}");
+        assert!(matches!(c.decide(&obs(&scan(0.1))), Err(Stop::Obstacle(d)) if (d - 0.1).abs() < 1e-6));
+        let mut nan = scan(3.0);
+        nan.ranges[90] = f32::NAN;
+        assert_eq!(c.decide(&obs(&nan)), Err(Stop::NanAhead(1)));
+        // NaN behind the robot does not stop it.
+        let mut behind = scan(3.0);
+        behind.ranges[0] = f32::NAN;
+        assert!(c.decide(&obs(&behind)).is_ok());
+        c.set_policy(overflowing_policy(4));
+        assert_eq!(c.decide(&obs(&scan(3.0))), Err(Stop::NonFiniteOutput));
+    }
+
+    #[test]
+    fn front_cone_wraps_any_start_angle() {
+        let mut s = scan(3.0);
+        s.angle_min += 4.0 * std::f32::consts::PI;
+        s.ranges[90] = 0.2;
+        assert!((front_min(&s, 0.5).0 - 0.2).abs() < 1e-6);
     }
 }

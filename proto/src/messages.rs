@@ -303,11 +303,45 @@ pub struct WorkerStats {
     pub steps_per_s: f32,
 }
 
+/// The on-robot inference worker (`navrl robot`).
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode, serde::Serialize)]
+pub struct RobotStats {
+    pub robot: String,
+    pub policy_version: u64,
+    /// Decisions taken (one per scan) and commands published (including stops).
+    pub decisions: u64,
+    pub commands: u64,
+    /// Scan received to command published, over the recent decisions (us).
+    pub loop_p50_us: f32,
+    pub loop_p99_us: f32,
+    pub loop_max_us: f32,
+    /// The decision alone (us).
+    pub decide_p50_us: f32,
+    pub decide_p99_us: f32,
+    pub decide_max_us: f32,
+    /// How late the watchdog's timer ever woke (ms).
+    pub watchdog_max_late_ms: f32,
+    /// Stop episodes by reason (a run of stop commands with one reason counts once).
+    pub stops: Vec<(String, u64)>,
+    pub weights_refused: u64,
+    /// Per input topic: received = accepted + refused.
+    pub inputs: Vec<InputCounts>,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode, serde::Serialize)]
+pub struct InputCounts {
+    pub topic: String,
+    pub received: u64,
+    pub accepted: u64,
+    pub refused: Vec<(String, u64)>,
+}
+
 #[derive(Clone, Debug, PartialEq, Encode, Decode)]
 pub enum Stats {
     Replay(ReplayStats),
     Learner(LearnerStats),
     Worker(WorkerStats),
+    Robot(RobotStats),
 }
 
 impl Message for Stats {
@@ -315,6 +349,7 @@ impl Message for Stats {
     fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
         match self {
             Stats::Worker(w) => check_id("worker", &w.worker),
+            Stats::Robot(r) => check_id("robot", &r.robot),
             _ => Ok(()),
         }
     }

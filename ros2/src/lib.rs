@@ -15,15 +15,18 @@
 //! - [`names`]: topic resolution, data keys, liveliness tokens, QoS strings.
 //! - [`attachment`]: the 33-byte attachment on every sample.
 //! - [`node`]: a node on a Zenoh session: tokens, typed publishers with attachments.
+//! - [`config`]: `[ros]`: node, namespace, topics, session.
 
 pub mod attachment;
 pub mod cdr;
+pub mod config;
 pub mod msg;
 pub mod names;
 pub mod node;
 pub mod typehash;
 
 pub use cdr::{decode, encode, CdrError};
+pub use config::RosConfig;
 pub use msg::RosMessage;
 pub use names::{Qos, Token};
 pub use node::{Node, NodeConfig, RosError, RosPublisher, Topic};

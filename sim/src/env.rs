@@ -343,6 +343,7 @@ impl Env {
         self.clearance = self.body_clearance(pos);
 
         self.tracker.update(&self.guide, pos);
+        self.metrics.record_deviation(self.tracker.offset);
         if self.tracker.offset > self.cfg.replan_offset {
             if let Some(p) = sc.planner.guide(pos, self.goal) {
                 self.guide = Arc::new(p);
@@ -416,15 +417,7 @@ impl Env {
         let sc = &self.scenario;
         let p = Vec2::new(self.robot.x, self.robot.y);
         let clear = sc.robot.radius + 0.05;
-        let mut ahead = lookahead;
-        while ahead > 0.3 {
-            let c = self.tracker.carrot(&self.guide, ahead);
-            if sc.planner.grid.segment_clear(p, c, clear) {
-                return c;
-            }
-            ahead -= 0.25;
-        }
-        self.tracker.carrot(&self.guide, ahead.max(0.3))
+        self.tracker.visible_carrot(&self.guide, lookahead, |c| sc.planner.grid.segment_clear(p, c, clear))
     }
 
     pub fn robot(&self) -> &RobotState {

@@ -12,6 +12,8 @@
 //! - **turning** = sum_t |wrap(theta_{t+1} - theta_t)| (rad).
 //! - **pauses** = number of runs of at least `pause_steps` steps with v < `pause_speed`.
 //! - **min clearance** = min_t distance from the body to the nearest obstacle (m).
+//! - **path deviation** = mean and max over steps of the lateral distance from the
+//!   guide path being followed (section 4.4).
 
 use serde::{Deserialize, Serialize};
 
@@ -69,6 +71,8 @@ pub struct EpisodeMetrics {
     pub min_clearance: f32,
     pub risk_time_s: f32,
     pub episode_return: f32,
+    pub deviation_mean: f32,
+    pub deviation_max: f32,
 }
 
 /// Accumulates the metrics step by step.
@@ -84,6 +88,9 @@ pub struct MetricsTracker {
     pauses: u32,
     min_clear: f32,
     ret: f32,
+    dev_sum: f32,
+    dev_max: f32,
+    dev_n: u32,
 }
 
 impl MetricsTracker {
@@ -115,6 +122,13 @@ impl MetricsTracker {
         self.ret += reward;
     }
 
+    /// Records the lateral distance from the guide path after a step.
+    pub fn record_deviation(&mut self, offset: f32) {
+        self.dev_sum += offset;
+        self.dev_max = self.dev_max.max(offset);
+        self.dev_n += 1;
+    }
+
     pub fn finish(&self, scenario: &str, leg: usize, outcome: Outcome, shortest: f32, dt: f32) -> EpisodeMetrics {
         let success = outcome == Outcome::Success;
         let spl = if success { shortest / self.path.max(shortest).max(1e-6) } else { 0.0 };
@@ -135,6 +149,8 @@ impl MetricsTracker {
             min_clearance: if self.min_clear.is_finite() { self.min_clear } else { 0.0 },
             risk_time_s: self.risk_time,
             episode_return: self.ret,
+            deviation_mean: if self.dev_n > 0 { self.dev_sum / self.dev_n as f32 } else { 0.0 },
+            deviation_max: self.dev_max,
         }
     }
 }

@@ -2,10 +2,12 @@
 //! a missing key takes its default, an unknown key is an error naming it.
 
 use anyhow::Context;
+use navrl_inference::RobotConfig;
 use navrl_learner::LearnerConfig;
 use navrl_policy::{Arch, DdpgConfig, PpoConfig};
 use navrl_proto::NetConfig;
 use navrl_replay::ReplayConfig;
+use navrl_ros2::RosConfig;
 use navrl_sim::EnvConfig;
 use navrl_worker::rollout::RolloutConfig;
 use navrl_worker::WorkerConfig;
@@ -50,6 +52,10 @@ pub struct NavrlConfig {
     pub replay: ReplayConfig,
     pub learner: LearnerConfig,
     pub net: NetConfig,
+    /// `navrl robot`: control, watchdog and limits on the robot.
+    pub robot: RobotConfig,
+    /// `navrl robot --ros` and `navrl sim robot --ros`: the ROS 2 graph.
+    pub ros: RosConfig,
 }
 
 impl NavrlConfig {
@@ -112,9 +118,11 @@ impl NavrlConfig {
         if self.replay.dedup_max_ranges == 0 {
             return Err("`replay.dedup_max_ranges` must be at least 1".into());
         }
-        for e in self.net.listen.iter().chain(&self.net.connect) {
+        for e in self.net.listen.iter().chain(&self.net.connect).chain(&self.ros.listen).chain(&self.ros.connect) {
             NetConfig::check_endpoint(e).map_err(|e| e.to_string())?;
         }
+        self.robot.validate()?;
+        self.ros.validate()?;
         Ok(())
     }
 
@@ -148,6 +156,8 @@ mod tests {
             ("[replay]\ntable = \"stack\"\n", "replay.table"),
             ("[ddpg]\nlearning_rate = 1\n", "learning_rate"),
             ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
+            ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
+            ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

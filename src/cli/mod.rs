@@ -6,8 +6,10 @@ mod config;
 mod eval;
 mod progress;
 mod report;
+mod robot;
 mod roles;
 mod sim;
+mod simrobot;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -33,6 +35,8 @@ enum Cmd {
     Learner(roles::LearnerArgs),
     /// Runs one rollout worker.
     Worker(roles::WorkerArgs),
+    /// Runs the on-robot inference worker (navrl's keys, or ROS 2 with --ros).
+    Robot(robot::RobotArgs),
     /// Evaluates a weights file on a split, beside DWA.
     Eval(eval::EvalArgs),
     /// Benchmarks; the last line printed is one JSON object.
@@ -54,6 +58,7 @@ pub fn run() -> ExitCode {
         Cmd::ReplayServer(a) => roles::replay(a),
         Cmd::Learner(a) => roles::learner(a),
         Cmd::Worker(a) => roles::worker(a),
+        Cmd::Robot(a) => robot::run(a),
         Cmd::Eval(a) => eval::run(a),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),

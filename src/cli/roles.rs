@@ -38,7 +38,7 @@ pub struct RoleArgs {
 }
 
 impl RoleArgs {
-    fn config(&self) -> anyhow::Result<NavrlConfig> {
+    pub fn config(&self) -> anyhow::Result<NavrlConfig> {
         let mut c = match &self.config {
             Some(p) => NavrlConfig::load(p)?,
             None => NavrlConfig::default(),
@@ -165,7 +165,12 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
 
 /// `w-<hostname>`, reduced to key-expression-safe characters (one per container).
 fn default_worker_id() -> String {
+    host_id("w")
+}
+
+/// `<prefix>-<hostname>`, reduced to key-expression-safe characters.
+pub fn host_id(prefix: &str) -> String {
     let host = std::fs::read_to_string("/etc/hostname").ok().or_else(|| std::env::var("HOSTNAME").ok()).unwrap_or_else(|| "local".into());
     let clean: String = host.trim().chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' }).take(60).collect();
-    format!("w-{}", if clean.is_empty() { "local".to_string() } else { clean })
+    format!("{prefix}-{}", if clean.is_empty() { "local".to_string() } else { clean })
 }

@@ -45,6 +45,8 @@ enum What {
         #[arg(long, default_value = "episode")]
         out: PathBuf,
     },
+    /// Runs the simulator as a robot on the network, driven by `navrl robot`.
+    Robot(super::simrobot::SimRobotArgs),
     /// Writes generated scenarios as world files.
     Generate {
         #[arg(long, default_value = "test")]
@@ -115,6 +117,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             println!("{}: {} in {} steps, path {:.1} m", title, m.outcome.name(), m.steps, m.path_length);
             Ok(())
         }
+        What::Robot(a) => super::simrobot::run(a),
         What::Generate { split, index, count, out } => {
             let split = parse_split(&split)?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;

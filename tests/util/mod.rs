@@ -141,3 +141,26 @@ impl Drop for Proc {
         let _ = self.child.wait();
     }
 }
+
+/// The eclipse-zenoh release the Python peers pin: navrl's zenoh version.
+pub const PY_ZENOH: &str = "1.10.2";
+
+/// A Python with rosbags and eclipse-zenoh (pinned to navrl's zenoh): the system's when
+/// it has them, else a virtualenv the tests make under target/.
+pub fn ros_python() -> PathBuf {
+    let probe = format!("import rosbags, zenoh, importlib.metadata as m; assert m.version('eclipse-zenoh') == '{PY_ZENOH}'");
+    let has = |py: &Path| Command::new(py).args(["-c", &probe]).output().is_ok_and(|o| o.status.success());
+    let system = PathBuf::from("python3");
+    if has(&system) {
+        return system;
+    }
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-ros-venv");
+    let py = venv.join("bin/python");
+    if !has(&py) {
+        let st = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().expect("python3 is needed for the ROS 2 tests");
+        assert!(st.success(), "python3 -m venv failed");
+        let st = Command::new(&py).args(["-m", "pip", "install", "--quiet", "rosbags", &format!("eclipse-zenoh=={PY_ZENOH}")]).status().expect("pip");
+        assert!(st.success(), "pip install rosbags eclipse-zenoh failed");
+    }
+    py
+}

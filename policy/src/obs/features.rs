@@ -16,10 +16,12 @@
 //! | 13, 14 | a_{t-1} | previous normalised action (dv, domega) |
 //! | 15.. | m_k | K sector minima: the scan's beams split in K equal consecutive groups |
 //!
-//! Ranges: `+inf`, NaN (no or bad return) and values above `range_max` count as
-//! `range_max`; `-inf` (closer than `range_min`) and values below it count as
-//! `range_min`. A region with no beams (a narrow field of view) reads `range_max`;
-//! the width is capped at twice `range_max`.
+//! Ranges (REP 117): `+inf` (no return) and values above `range_max` count as
+//! `range_max`; `-inf` (closer than `range_min`), NaN (an erroneous reading: blocked,
+//! never free) and values below `range_min` count as `range_min`. A region with no
+//! beams (a narrow field of view) reads `range_max`; the width is capped at twice
+//! `range_max`. Beam angles are wrapped into (-pi, pi] in constant time, whatever
+//! `angle_min` is.
 
 use serde::{Deserialize, Serialize};
 
@@ -74,12 +76,13 @@ pub struct ObsInput<'a> {
 
 #[inline]
 fn clean(r: f32, lo: f32, hi: f32) -> f32 {
-    if r.is_nan() || r > hi {
+    if r > hi {
         hi
-    } else if r < lo {
-        lo
-    } else {
+    } else if r >= lo {
         r
+    } else {
+        // Below range_min, -inf and NaN.
+        lo
     }
 }
 
@@ -112,11 +115,8 @@ pub fn raw_state(cfg: &ObsConfig, inp: &ObsInput, out: &mut [f32]) {
         let r = clean(r, lo, hi);
         // Wrap into (-pi, pi] so a scan starting at 0 reads the same as one at -pi.
         let mut a = s.angle_min + s.angle_increment * i as f32;
-        while a > pi {
-            a -= tau;
-        }
-        while a <= -pi {
-            a += tau;
+        if !(a > -pi && a <= pi) {
+            a = pi - (pi - a).rem_euclid(tau);
         }
         // sin a by rotation, re-anchored every 32 beams to bound the drift.
         if i % 32 == 0 {
@@ -183,13 +183,36 @@ mod tests {
         assert_eq!(s[9], 2.0, "front = beam at 0 deg");
         assert_eq!(s[10], 3.0, "left = beam at 90 deg");
         assert_eq!(s[11], 1.0, "right = beam at -90 deg");
-        // Width: left side {45: NaN->6, 90: 3, 135: -inf->0.1} -> min r sin a = 0.1 sin 135;
+        // Width: left side {45: NaN->0.1, 90: 3, 135: -inf->0.1} -> min r sin a = 0.1 sin 135;
         // right side {-135: 4, -90: 1, -45: inf->6} -> min = 1.
         let want_w = 0.1 * (135f32).to_radians().sin() + 1.0;
         assert!((s[12] - want_w).abs() < 1e-5, "{}", s[12]);
         assert_eq!(&s[13..15], &[0.1, -0.3]);
-        // Sectors of two beams each.
-        assert_eq!(&s[15..19], &[4.0, 1.0, 2.0, 0.1]);
+        // Sectors of two beams each (the NaN at 45 degrees reads as blocked).
+        assert_eq!(&s[15..19], &[4.0, 1.0, 0.1, 0.1]);
+    }
+
+    #[test]
+    fn hostile_angles_end_and_wrap() {
+        // angle_min of 1e9 (or non-finite) must not make the wrap loop for ever.
+        let ranges = [1.0; 8];
+        let cfg = ObsConfig { sectors: 2 };
+        let mut s = vec![0.0; cfg.state_dim()];
+        for (a0, inc) in [(1e9, 0.1), (-1e30, 1e30), (f32::NAN, 0.1), (0.0, f32::INFINITY)] {
+            let sv = ScanView { angle_min: a0, angle_increment: inc, range_min: 0.0, range_max: 6.0, ranges: &ranges };
+            let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
+            raw_state(&cfg, &inp, &mut s);
+        }
+        // A scan starting at 2 pi reads as one starting at 0.
+        let (mut a, mut b) = (vec![0.0; cfg.state_dim()], vec![0.0; cfg.state_dim()]);
+        let r: Vec<f32> = (0..36).map(|i| 1.0 + (i % 7) as f32 * 0.5).collect();
+        for (start, out) in [(0.0, &mut a), (std::f32::consts::TAU, &mut b)] {
+            let sv = ScanView { angle_min: start, angle_increment: std::f32::consts::TAU / 36.0, range_min: 0.0, range_max: 6.0, ranges: &r };
+            raw_state(&cfg, &ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] }, out);
+        }
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-4, "{a:?} vs {b:?}");
+        }
     }
 
     #[test]

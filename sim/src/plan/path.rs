@@ -103,6 +103,22 @@ impl PathTracker {
     pub fn carrot(&self, path: &Path, lookahead: f32) -> Vec2 {
         path.point_at(self.s + lookahead)
     }
+
+    /// Pure pursuit with visibility: the farthest carrot at most `lookahead` ahead for
+    /// which `clear(carrot)` holds (the straight line to it is free), stepping back
+    /// 0.25 m at a time to 0.3 m at least. The simulator tests the line against the
+    /// static map, the robot against its scan.
+    pub fn visible_carrot(&self, path: &Path, lookahead: f32, clear: impl Fn(Vec2) -> bool) -> Vec2 {
+        let mut ahead = lookahead;
+        while ahead > 0.3 {
+            let c = self.carrot(path, ahead);
+            if clear(c) {
+                return c;
+            }
+            ahead -= 0.25;
+        }
+        self.carrot(path, ahead.max(0.3))
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,213 @@
+//! The control loop: one decision per scan, as soon as it arrives.
+//!
+//! On each new scan it takes the newest odometry, plan and transforms, places the
+//! robot in the plan's frame, takes the carrot, decides, and publishes through the
+//! gate; a refused input is answered with a stop at once. A decision that overruns the
+//! period is not published (the watchdog has stopped the robot by then). New weights
+//! are picked up from the installer between decisions.
+
+use crate::config::RobotConfig;
+use crate::controller::{Controller, Observation, Stop};
+use crate::follow::Follower;
+use crate::inputs::{Inputs, Plan, Scan};
+use crate::installer::Installer;
+use crate::tf::Tf2;
+use crate::watchdog::{Gate, Health};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Instant;
+
+/// Where the goal comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// navrl sensor frames: pose, velocity and the carrot in one message.
+    Native,
+    /// ROS 2 topics: scan, odometry, a plan or goal, TF.
+    Ros,
+}
+
+/// The inputs and the condition variable the control loop sleeps on.
+pub struct Shared {
+    pub inputs: Mutex<Inputs>,
+    pub wake: Condvar,
+}
+
+impl Shared {
+    pub fn lock(&self) -> std::sync::MutexGuard<'_, Inputs> {
+        self.inputs.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+pub struct ControlLoop {
+    pub cfg: RobotConfig,
+    pub mode: Mode,
+    /// The robot's body frame (the scan is rotated into it when TF knows the laser).
+    pub base_frame: String,
+    controller: Controller,
+    follower: Option<Follower>,
+    target: Option<[f64; 2]>,
+    scan: Scan,
+    last_scan: u64,
+    last_plan: u64,
+    warned_laser: bool,
+    /// Where the last decision placed the robot: a jump is a new episode.
+    last_pose: Option<Tf2>,
+}
+
+/// What one wake-up found to do.
+enum Work {
+    Idle,
+    Fault(String),
+    Decide { arrival: Instant, pose: Tf2, velocity: [f32; 2], goal: Option<[f32; 2]>, reset: bool },
+    Refuse(Stop),
+}
+
+impl ControlLoop {
+    pub fn new(cfg: RobotConfig, mode: Mode, base_frame: String) -> ControlLoop {
+        ControlLoop { controller: Controller::new(cfg.clone()), cfg, mode, base_frame, follower: None, target: None, scan: Scan::default(), last_scan: 0, last_plan: 0, warned_laser: false, last_pose: None }
+    }
+
+    /// Reads what is new under the lock; the decision itself runs outside it.
+    fn take_work(&mut self, inp: &mut Inputs) -> Work {
+        if let Some(f) = inp.fault.take() {
+            return Work::Fault(f);
+        }
+        if inp.scan_seq == self.last_scan {
+            return Work::Idle;
+        }
+        self.last_scan = inp.scan_seq;
+        let Some((scan, arrival)) = inp.scan.as_ref() else { return Work::Idle };
+        let arrival = *arrival;
+        self.scan.clone_from(scan);
+        let Some((odom, _)) = inp.odom.clone() else { return Work::Refuse(Stop::NoOdom(None)) };
+        if self.mode == Mode::Native {
+            let reset = std::mem::take(&mut inp.reset);
+            return Work::Decide { arrival, pose: odom.pose, velocity: [odom.v, odom.w], goal: inp.native_goal, reset };
+        }
+        let stale = self.cfg.stale_ms * 1_000_000;
+        let Some(now) = inp.clock.now_ns(Instant::now()) else { return Work::Refuse(Stop::StaleStamp(0)) };
+        let behind = now.saturating_sub(self.scan.stamp_ns);
+        if behind > stale {
+            return Work::Refuse(Stop::StaleStamp(behind / 1_000_000));
+        }
+        let tf_stale = self.cfg.tf_stale_ms * 1_000_000;
+        // The laser's yaw on the body, when TF knows it.
+        if !self.scan.frame.is_empty() && self.scan.frame != self.base_frame {
+            match inp.tf.lookup(&self.base_frame, &self.scan.frame, now, tf_stale) {
+                Ok(t) => self.scan.angle_min += t.yaw as f32,
+                Err(e) if !self.warned_laser => {
+                    tracing::warn!("robot: scan frame `{}` not placed on `{}` ({e}); taking it as aligned with the body", self.scan.frame, self.base_frame);
+                    self.warned_laser = true;
+                }
+                Err(_) => {}
+            }
+        }
+        let mut reset = false;
+        if inp.plan_seq != self.last_plan {
+            self.last_plan = inp.plan_seq;
+            if let Some((frame, goal)) = inp.pending_goal.take() {
+                // A goal pose without a plan: a straight line from where the robot is.
+                match self.pose_in(inp, &frame, &odom, now, tf_stale) {
+                    Ok(p) => inp.plan = Some(Plan { frame, points: vec![[p.x, p.y], goal], straight: true }),
+                    Err(e) => {
+                        inp.pending_goal = Some((frame, goal));
+                        self.last_plan = 0;
+                        return Work::Refuse(Stop::Frame(e));
+                    }
+                }
+            }
+            if let Some(plan) = &inp.plan {
+                let t = plan.target();
+                // A new target is a new episode; a replan towards the same one is not.
+                reset = self.target.is_none_or(|o| (o[0] - t[0]).hypot(o[1] - t[1]) > self.cfg.goal_tolerance as f64);
+                self.target = Some(t);
+                let at = self.pose_in(inp, &plan.frame.clone(), &odom, now, tf_stale).map(|p| [p.x, p.y]).unwrap_or(plan.points[0]);
+                self.follower = Some(Follower::new(plan, at));
+            }
+        }
+        let Some(f) = &self.follower else { return Work::Refuse(Stop::NoGoal) };
+        let frame = f.frame.clone();
+        match self.pose_in(inp, &frame, &odom, now, tf_stale) {
+            Ok(pose) => {
+                // Half a metre between two scans is no drive: the robot was carried
+                // (or a simulator reset it), and the old history means nothing.
+                let jumped = self.last_pose.is_some_and(|p| (p.x - pose.x).hypot(p.y - pose.y) > 0.5);
+                self.last_pose = Some(pose);
+                Work::Decide { arrival, pose, velocity: [odom.v, odom.w], goal: None, reset: reset || jumped }
+            }
+            Err(e) => Work::Refuse(Stop::Frame(e)),
+        }
+    }
+
+    /// The robot's pose in `frame`: odometry itself when the frames agree, else
+    /// through TF (`frame <- odom frame`).
+    fn pose_in(&self, inp: &Inputs, frame: &str, odom: &crate::inputs::Odom, now: u64, stale: u64) -> Result<Tf2, String> {
+        if frame.is_empty() || frame == odom.frame || odom.frame.is_empty() {
+            return Ok(odom.pose);
+        }
+        inp.tf.lookup(frame, &odom.frame, now, stale).map(|t| t.compose(&odom.pose))
+    }
+
+    /// One decision for the scan just taken.
+    fn decide(&mut self, pose: Tf2, velocity: [f32; 2], goal: Option<[f32; 2]>, reset: bool) -> Result<(f32, f32), Stop> {
+        let goal = match goal {
+            Some(g) => g,
+            None => {
+                let f = self.follower.as_mut().expect("Ros decisions have a follower");
+                let g = f.carrot(pose, &self.scan, self.cfg.lookahead, self.cfg.radius + 0.05);
+                if f.distance_to_target(pose) <= self.cfg.goal_tolerance {
+                    return Err(Stop::GoalReached);
+                }
+                g
+            }
+        };
+        let o = Observation { pose: [pose.x as f32, pose.y as f32, pose.yaw as f32], velocity, goal, scan: &self.scan, reset };
+        self.controller.decide(&o)
+    }
+
+    /// The loop's thread: runs until `stop`.
+    pub fn run(mut self, shared: Arc<Shared>, health: Arc<Health>, gate: Arc<Gate>, installer: Arc<Installer>, stop: Arc<AtomicBool>) {
+        let period = self.cfg.period();
+        while !stop.load(Ordering::Relaxed) {
+            if let Some(p) = installer.take() {
+                health.version.store(p.version, Ordering::Release);
+                if let Some(old) = self.controller.set_policy(p) {
+                    installer.retire(old);
+                }
+                health.has_policy.store(true, Ordering::Release);
+            }
+            let work = {
+                let mut inp = shared.lock();
+                let mut w = self.take_work(&mut inp);
+                if matches!(w, Work::Idle) {
+                    inp = shared.wake.wait_timeout(inp, period).unwrap_or_else(|p| p.into_inner()).0;
+                    w = self.take_work(&mut inp);
+                }
+                w
+            };
+            let version = self.controller.version();
+            match work {
+                Work::Idle => {}
+                Work::Fault(f) => gate.stop(&Stop::Malformed(f), version, false),
+                Work::Refuse(s) => gate.stop(&s, version, false),
+                Work::Decide { arrival, pose, velocity, goal, reset } => {
+                    health.deciding_since.store(health.now(), Ordering::Release);
+                    let t = Instant::now();
+                    let d = self.decide(pose, velocity, goal, reset);
+                    let took = t.elapsed();
+                    health.deciding_since.store(0, Ordering::Release);
+                    let timer = health.timer_reason(health.now(), &self.cfg);
+                    match (d, timer) {
+                        _ if took > period => gate.stop(&Stop::Overrun(took.as_micros() as u64), version, false),
+                        (Ok(_), Some(s)) => gate.stop(&s, version, false),
+                        (Ok((v, w)), None) => gate.go(v, w, version),
+                        (Err(s), _) => gate.stop(&s, version, false),
+                    }
+                    let mut c = gate.counters.lock().unwrap_or_else(|p| p.into_inner());
+                    c.decide_us.push(took.as_secs_f32() * 1e6);
+                    c.loop_us.push(arrival.elapsed().as_secs_f32() * 1e6);
+                }
+            }
+        }
+    }
+}

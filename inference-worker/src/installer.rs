@@ -1,0 +1,164 @@
+//! Installing new weights off the control loop.
+//!
+//! Payloads from the weights topic land in a one-slot mailbox (newest wins: a payload
+//! not yet looked at is replaced). The installer thread, at a lower scheduling
+//! priority, decodes, checks and builds the policy, then leaves it in a second slot;
+//! the control loop takes it from there between two decisions, a pointer move.
+//! Superseded policies travel back to the installer to be freed, so the control loop
+//! never frees a large allocation either.
+
+use crate::stats::RobotCounters;
+use navrl_policy::{Arch, Bundle, Policy};
+use navrl_proto::{decode, Dims, Weights};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Duration;
+
+#[derive(Default)]
+struct Slots {
+    incoming: Option<Vec<u8>>,
+    ready: Option<Policy>,
+    retired: Vec<Policy>,
+}
+
+/// The mailbox between the network, the installer thread and the control loop.
+pub struct Installer {
+    slots: Mutex<Slots>,
+    wake: Condvar,
+    /// Version of the newest policy built (the control loop may not have taken it yet).
+    pub newest: AtomicU64,
+    pub stop: AtomicBool,
+    counters: Arc<Mutex<RobotCounters>>,
+    /// Architecture the robot accepts (any when None).
+    arch: Option<Arch>,
+}
+
+impl Installer {
+    pub fn new(arch: Option<Arch>, counters: Arc<Mutex<RobotCounters>>) -> Arc<Installer> {
+        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), counters, arch })
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Slots> {
+        self.slots.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A weights payload from the network (any thread, never blocks for long).
+    pub fn offer(&self, bytes: Vec<u8>) {
+        self.lock().incoming = Some(bytes);
+        self.wake.notify_one();
+    }
+
+    /// A policy loaded from a file at start.
+    pub fn install_now(&self, p: Policy) {
+        self.newest.store(p.version, Ordering::Release);
+        self.lock().ready = Some(p);
+    }
+
+    /// The control loop's side: a newly built policy, if any (O(1)).
+    pub fn take(&self) -> Option<Policy> {
+        self.slots.try_lock().ok().and_then(|mut s| s.ready.take())
+    }
+
+    /// Hands a superseded policy back to be freed on the installer's thread.
+    pub fn retire(&self, p: Policy) {
+        if let Ok(mut s) = self.slots.try_lock() {
+            s.retired.push(p);
+        }
+    }
+
+    fn refuse(&self, why: String) {
+        tracing::warn!("robot: refused weights: {why}; keeping version {}", self.newest.load(Ordering::Acquire));
+        self.counters.lock().unwrap_or_else(|p| p.into_inner()).weights_refused += 1;
+    }
+
+    /// Decodes, checks and builds one payload.
+    fn build(&self, bytes: &[u8]) {
+        let w = match decode::<Weights>(bytes, &Dims { obs_dim: 0, act_dim: 0 }) {
+            Ok(w) => w,
+            Err(e) => return self.refuse(e.to_string()),
+        };
+        let current = self.newest.load(Ordering::Acquire);
+        if w.version <= current {
+            return;
+        }
+        let version = w.version;
+        let b = Bundle::from_parts(w.meta, w.tensors.into_iter().map(|t| (t.name, t.shape.iter().map(|d| *d as usize).collect(), t.data.0)));
+        match Policy::from_bundle(&b, self.arch.as_ref()) {
+            Ok(p) if p.version == version => {
+                tracing::info!("robot: policy version {version} ready");
+                self.newest.store(version, Ordering::Release);
+                self.counters.lock().unwrap_or_else(|p| p.into_inner()).weights_installed += 1;
+                let old = self.lock().ready.replace(p);
+                drop(old);
+            }
+            Ok(p) => self.refuse(format!("message version {version} carries a policy stamped {}", p.version)),
+            Err(e) => self.refuse(format!("version {version}: {e}")),
+        }
+    }
+
+    /// The installer thread: runs until `stop`.
+    pub fn run(self: Arc<Self>) {
+        lower_priority();
+        loop {
+            let (bytes, retired) = {
+                let mut s = self.lock();
+                while s.incoming.is_none() && s.retired.is_empty() && !self.stop.load(Ordering::Relaxed) {
+                    s = self.wake.wait_timeout(s, Duration::from_millis(100)).unwrap_or_else(|p| p.into_inner()).0;
+                }
+                (s.incoming.take(), std::mem::take(&mut s.retired))
+            };
+            drop(retired);
+            if self.stop.load(Ordering::Relaxed) {
+                return;
+            }
+            if let Some(b) = bytes {
+                self.build(&b);
+            }
+        }
+    }
+}
+
+/// Installing yields to the control loop and the watchdog (nice +10, this thread only).
+fn lower_priority() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: setpriority on this thread's own id; failure leaves the priority as is.
+    unsafe {
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use navrl_policy::Ddpg;
+    use navrl_proto::{encode, NamedTensor, F32s};
+
+    fn weights(version: u64, poison: bool) -> Vec<u8> {
+        let arch = Arch { hidden: 8, latent: 4, ..Arch::default() };
+        let b = Ddpg::<f32>::new(arch, Default::default(), 1).export_policy(version);
+        let mut tensors: Vec<NamedTensor> = b.tensors.iter().map(|t| NamedTensor { name: t.name.clone(), shape: t.shape.iter().map(|d| *d as u32).collect(), data: F32s(t.data.clone()) }).collect();
+        if poison {
+            tensors[0].data.0[0] = f32::NAN;
+        }
+        encode(&Weights { run: "r".into(), version, meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors })
+    }
+
+    #[test]
+    fn newest_valid_version_wins() {
+        let counters: Arc<Mutex<RobotCounters>> = Default::default();
+        let inst = Installer::new(None, counters.clone());
+        inst.build(&weights(3, false));
+        assert_eq!(inst.take().unwrap().version, 3);
+        assert!(inst.take().is_none(), "taken once");
+        inst.build(&weights(2, false));
+        assert!(inst.take().is_none(), "older versions are ignored");
+        inst.build(&weights(5, true));
+        inst.build(b"garbage");
+        assert!(inst.take().is_none());
+        assert_eq!(counters.lock().unwrap().weights_refused, 2);
+        assert_eq!(inst.newest.load(Ordering::Acquire), 3, "a refused version keeps the current one");
+        inst.build(&weights(6, false));
+        assert_eq!(inst.take().unwrap().version, 6);
+    }
+}

@@ -1,0 +1,115 @@
+//! `navrl robot`: the on-robot inference worker. Weights from the run's weights topic
+//! (or a file), sensors in, velocity commands out, a watchdog on its own timer; over
+//! navrl's keys or, with `--ros`, over ROS 2 as rmw_zenoh puts it on the wire.
+
+use super::common::{close_session, open_session, runtime, shutdown_signal};
+use super::roles::RoleArgs;
+use anyhow::Context;
+use clap::Args;
+use navrl_proto::{Keys, NetConfig};
+use std::path::PathBuf;
+use std::time::Duration;
+
+#[derive(Args)]
+pub struct RobotArgs {
+    #[command(flatten)]
+    pub role: RoleArgs,
+    /// Drive with this policy file and ignore the weights topic.
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Speak ROS 2 (rmw_zenoh): LaserScan, Odometry, Path, PoseStamped and TF in,
+    /// Twist out (names in `[ros]`).
+    #[arg(long)]
+    pub ros: bool,
+    /// The robot's rmw_zenohd (repeatable; default tcp/127.0.0.1:7447).
+    #[arg(long)]
+    pub ros_connect: Vec<String>,
+    /// peer, client (default) or router, towards the ROS graph.
+    #[arg(long)]
+    pub ros_mode: Option<String>,
+    /// A Zenoh JSON5 config for the ROS session (e.g. rmw_zenoh's session config).
+    #[arg(long)]
+    pub ros_zenoh_config: Option<PathBuf>,
+    /// The node's namespace (overrides `ros.namespace`).
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// Publish geometry_msgs/TwistStamped instead of Twist.
+    #[arg(long)]
+    pub twist_stamped: bool,
+    /// Control period in seconds (overrides `robot.control_period`).
+    #[arg(long)]
+    pub control_period: Option<f32>,
+    /// Write the stats (latencies, stops by reason, refusals) here as JSON at exit.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Stop after this many seconds (0: until Ctrl-C or SIGTERM).
+    #[arg(long, default_value_t = 0.0)]
+    pub seconds: f64,
+}
+
+pub fn run(a: RobotArgs) -> anyhow::Result<()> {
+    let mut cfg = a.role.config()?;
+    if let Some(ns) = &a.namespace {
+        cfg.ros.namespace = ns.clone();
+    }
+    if !a.ros_connect.is_empty() {
+        cfg.ros.connect = a.ros_connect.clone();
+    }
+    if let Some(m) = &a.ros_mode {
+        cfg.ros.mode = m.clone();
+    }
+    if a.ros_zenoh_config.is_some() {
+        cfg.ros.zenoh_config = a.ros_zenoh_config.clone();
+    }
+    if a.twist_stamped {
+        cfg.ros.twist_stamped = true;
+    }
+    if let Some(p) = a.control_period {
+        cfg.robot.control_period = p;
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let id = a.role.id.clone().unwrap_or_else(|| super::roles::host_id("robot"));
+    let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
+    let policy = match &a.weights {
+        Some(p) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+            Some(navrl_policy::Policy::from_safetensors(&bytes, None).with_context(|| format!("loading policy {}", p.display()))?)
+        }
+        None => None,
+    };
+    let ros_net = NetConfig { mode: Some(cfg.ros.mode.clone()), listen: cfg.ros.listen.clone(), connect: cfg.ros.connect.clone(), multicast_scouting: false, zenoh_config: cfg.ros.zenoh_config.clone() };
+    // In ROS mode the weights come over the ROS session too, unless navrl's own
+    // endpoints are given: one router (the robot's rmw_zenohd) can carry both.
+    let own_navrl = !a.ros || !(cfg.net.connect.is_empty() && cfg.net.listen.is_empty() && cfg.net.zenoh_config.is_none());
+    let opts = navrl_inference::RobotOptions { cfg: cfg.robot.clone(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: id.clone(), policy, arch: None };
+    let summary_path = a.summary.clone();
+    let seconds = a.seconds;
+    runtime()?.block_on(async move {
+        let ros = if a.ros { Some(open_session(&ros_net).await.context("the ROS 2 session")?) } else { None };
+        let navrl = match (&ros, own_navrl) {
+            (Some(r), false) => r.clone(),
+            _ => open_session(&cfg.net).await.context("the navrl session")?,
+        };
+        let stop = async move {
+            if seconds > 0.0 {
+                tokio::select! {
+                    _ = shutdown_signal() => {}
+                    _ = tokio::time::sleep(Duration::from_secs_f64(seconds)) => {}
+                }
+            } else {
+                shutdown_signal().await;
+            }
+        };
+        let sum = navrl_inference::run(navrl.clone(), ros.clone(), opts, stop).await?;
+        let json = serde_json::to_value(&sum)?;
+        if let Some(p) = &summary_path {
+            std::fs::write(p, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", p.display()))?;
+        }
+        println!("{}", serde_json::json!({"role": "robot", "robot": id, "summary": json}));
+        if let Some(r) = ros {
+            close_session(r).await;
+        }
+        close_session(navrl).await;
+        Ok(())
+    })
+}
