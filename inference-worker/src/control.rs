@@ -76,6 +76,9 @@ impl ControlLoop {
             return Work::Idle;
         }
         self.last_scan = inp.scan_seq;
+        if !self.controller.has_policy() {
+            return Work::Refuse(Stop::NoWeights);
+        }
         let Some((scan, arrival)) = inp.scan.as_ref() else { return Work::Idle };
         let arrival = *arrival;
         self.scan.clone_from(scan);
@@ -188,8 +191,10 @@ impl ControlLoop {
             let version = self.controller.version();
             match work {
                 Work::Idle => {}
-                Work::Fault(f) => gate.stop(&Stop::Malformed(f), version, false),
-                Work::Refuse(s) => gate.stop(&s, version, false),
+                // A stop for a reason already stopped for within the period is not
+                // repeated: a flood of bad input is not a flood of commands.
+                Work::Fault(f) => gate.stop(&Stop::Malformed(f), version, true),
+                Work::Refuse(s) => gate.stop(&s, version, true),
                 Work::Decide { arrival, pose, velocity, goal, reset } => {
                     health.deciding_since.store(health.now(), Ordering::Release);
                     let t = Instant::now();
@@ -198,10 +203,10 @@ impl ControlLoop {
                     health.deciding_since.store(0, Ordering::Release);
                     let timer = health.timer_reason(health.now(), &self.cfg);
                     match (d, timer) {
-                        _ if took > period => gate.stop(&Stop::Overrun(took.as_micros() as u64), version, false),
-                        (Ok(_), Some(s)) => gate.stop(&s, version, false),
+                        _ if took > period => gate.stop(&Stop::Overrun(took.as_micros() as u64), version, true),
+                        (Ok(_), Some(s)) => gate.stop(&s, version, true),
                         (Ok((v, w)), None) => gate.go(v, w, version),
-                        (Err(s), _) => gate.stop(&s, version, false),
+                        (Err(s), _) => gate.stop(&s, version, true),
                     }
                     let mut c = gate.counters.lock().unwrap_or_else(|p| p.into_inner());
                     c.decide_us.push(took.as_secs_f32() * 1e6);

@@ -31,6 +31,8 @@ pub enum Stop {
     Frame(String),
     NoGoal,
     GoalReached,
+    /// `navrl robot` is shutting down: its last command.
+    Shutdown,
 }
 
 impl Stop {
@@ -49,6 +51,7 @@ impl Stop {
             Stop::Frame(_) => "frame",
             Stop::NoGoal => "no_goal",
             Stop::GoalReached => "goal_reached",
+            Stop::Shutdown => "shutdown",
         }
     }
 
@@ -68,12 +71,13 @@ impl Stop {
             Stop::Frame(why) => format!("cannot place the robot in the plan's frame: {why}"),
             Stop::NoGoal => "no plan or goal received".into(),
             Stop::GoalReached => "goal reached".into(),
+            Stop::Shutdown => "navrl robot stopping".into(),
         }
     }
 
     /// Safety stops, as opposed to having arrived.
     pub fn is_safety(&self) -> bool {
-        !matches!(self, Stop::GoalReached)
+        !matches!(self, Stop::GoalReached | Stop::Shutdown)
     }
 }
 

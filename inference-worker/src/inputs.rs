@@ -2,9 +2,11 @@
 //! uses it: a malformed message is refused with its reason, counted, and stops the
 //! robot for that period; nothing from the wire reaches the decision unchecked.
 //!
-//! The robot's clock is ROS time from the messages: the newest stamp received, plus
-//! the local time elapsed since it arrived. A scan stamped more than `stale_ms` behind
-//! it is stale, whatever this machine's own clock says.
+//! The robot's clock is ROS time from the messages: the stamp of the newest
+//! odometry received (the robot's state estimate), plus the local time elapsed since
+//! it arrived. A scan stamped more than `stale_ms` behind it is stale, whatever this
+//! machine's own clock says. The newest arrival sets it, not the largest stamp: one
+//! message stamped in the future cannot make every later scan look stale.
 
 use crate::config::RobotConfig;
 use crate::tf::{Tf2, TfBuffer};
@@ -183,7 +185,7 @@ pub struct RobotClock {
 
 impl RobotClock {
     pub fn observe(&mut self, stamp_ns: u64, at: Instant) {
-        if stamp_ns > 0 && self.latest.is_none_or(|(s, _)| stamp_ns > s) {
+        if stamp_ns > 0 {
             self.latest = Some((stamp_ns, at));
         }
     }
@@ -295,8 +297,11 @@ mod tests {
         let mut c = RobotClock::default();
         assert_eq!(c.now_ns(t0), None);
         c.observe(5_000_000_000, t0);
-        c.observe(1_000, t0 + std::time::Duration::from_millis(1));
         let later = t0 + std::time::Duration::from_millis(200);
-        assert_eq!(c.now_ns(later), Some(5_200_000_000), "older stamps do not move it back");
+        assert_eq!(c.now_ns(later), Some(5_200_000_000));
+        // A stamp from the far future is undone by the next real one.
+        c.observe(u64::MAX / 2, later);
+        c.observe(5_300_000_000, later + std::time::Duration::from_millis(100));
+        assert_eq!(c.now_ns(later + std::time::Duration::from_millis(150)), Some(5_350_000_000));
     }
 }

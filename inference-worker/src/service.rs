@@ -152,7 +152,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
         }
     }
     // The last command is a stop: the robot does not coast on the last decision.
-    gate.stop(&Stop::Malformed("navrl robot stopping".into()), health.version.load(Ordering::Relaxed), false);
+    gate.stop(&Stop::Shutdown, health.version.load(Ordering::Relaxed), false);
     let stats = robot_stats(&opts.id, &health, &counters, &shared);
     let _ = stats_pub.put(encode(&Stats::Robot(stats.clone()))).await;
     drop(keep);
@@ -275,7 +275,6 @@ async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &
     let (c, h) = (cfg.clone(), health.clone());
     ros_sub::<LaserScan>(node, &rc.scan_topic, Qos::SENSOR_DATA, "scan", scan_limit, shared, keep, move |m, at, inp| {
         let s = Scan::from_ros(&m, &c)?;
-        inp.clock.observe(s.stamp_ns, at);
         inp.scan = Some((s, at));
         inp.scan_seq += 1;
         h.mark(&h.last_scan, at);
@@ -311,11 +310,8 @@ async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &
     for (topic, fixed, label) in [(&rc.tf_topic, false, "tf"), (&rc.tf_static_topic, true, "tf_static")] {
         let c = cfg.clone();
         let qos = if fixed { Qos { durability: navrl_ros2::names::Durability::TransientLocal, depth: 1, ..Qos::DEFAULT } } else { Qos { depth: 100, ..Qos::DEFAULT } };
-        ros_sub::<TfMessage>(node, topic, qos, label, tf_limit, shared, keep, move |m, at, inp| {
+        ros_sub::<TfMessage>(node, topic, qos, label, tf_limit, shared, keep, move |m, _at, inp| {
             for (parent, child, t, stamp) in inputs::transforms_from_ros(&m, &c)? {
-                if !fixed {
-                    inp.clock.observe(stamp, at);
-                }
                 if !inp.tf.insert(&parent, &child, t, stamp, fixed) {
                     return Err(format!("tf: transform {parent} -> {child} refused (self loop or more than {} frames)", crate::tf::MAX_FRAMES));
                 }

@@ -80,14 +80,9 @@ impl TfBuffer {
         if !self.edges.contains_key(child) && self.edges.len() >= MAX_FRAMES {
             return false;
         }
-        match self.edges.get_mut(child) {
-            // A dynamic transform never goes back in time; a static one is replaced.
-            Some(e) if !fixed && !e.fixed && e.parent == parent && stamp_ns < e.stamp_ns => {}
-            Some(e) => *e = Edge { parent: parent.to_string(), tf, stamp_ns, fixed },
-            None => {
-                self.edges.insert(child.to_string(), Edge { parent: parent.to_string(), tf, stamp_ns, fixed });
-            }
-        }
+        // The newest arrival wins (Zenoh keeps one publisher's order): a transform
+        // stamped in the future is replaced by the next real one, not kept.
+        self.edges.insert(child.to_string(), Edge { parent: parent.to_string(), tf, stamp_ns, fixed });
         true
     }
 

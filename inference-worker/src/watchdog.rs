@@ -87,6 +87,9 @@ impl Health {
 struct GateState {
     /// The reason of the stop being published, and when it last went out.
     stopped: Option<(&'static str, Instant)>,
+    /// Stop episodes logged per reason: the first ones, then every power of two, so a
+    /// flood of bad input cannot flood the log.
+    logged: std::collections::BTreeMap<&'static str, u64>,
 }
 
 /// The one way out for commands: serialises the control loop and the watchdog, counts
@@ -100,7 +103,7 @@ pub struct Gate {
 
 impl Gate {
     pub fn new(sink: Box<dyn CmdSink>, counters: Arc<Mutex<RobotCounters>>, cfg: RobotConfig) -> Gate {
-        Gate { sink, state: Mutex::new(GateState { stopped: None }), counters, cfg }
+        Gate { sink, state: Mutex::new(GateState { stopped: None, logged: Default::default() }), counters, cfg }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, GateState> {
@@ -127,10 +130,14 @@ impl Gate {
         let fresh = st.stopped.is_none_or(|(l, _)| l != label);
         let text = reason.describe(&self.cfg);
         if fresh {
-            if reason.is_safety() {
-                tracing::warn!("robot: stop: {text}");
-            } else {
-                tracing::info!("robot: {text}");
+            let n = st.logged.entry(label).or_insert(0);
+            *n += 1;
+            if n.is_power_of_two() {
+                if reason.is_safety() {
+                    tracing::warn!("robot: stop: {text} ({n} {label} stops so far)");
+                } else {
+                    tracing::info!("robot: {text}");
+                }
             }
         }
         st.stopped = Some((label, now));
@@ -149,6 +156,8 @@ pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
     let tick = (cfg.period() / 5).max(Duration::from_millis(1));
     let mut next = Instant::now() + tick;
     let mut max_late = Duration::ZERO;
+    // The first wake-up pays for the thread's start; it is not the timer's lateness.
+    let mut first = true;
     while !stop.load(Ordering::Relaxed) {
         let now = Instant::now();
         if next > now {
@@ -156,7 +165,7 @@ pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
         }
         let woke = Instant::now();
         let late = woke.saturating_duration_since(next);
-        if late > max_late {
+        if late > max_late && !std::mem::take(&mut first) {
             max_late = late;
             gate.counters.lock().unwrap_or_else(|p| p.into_inner()).watchdog_max_late_ms = late.as_secs_f32() * 1e3;
         }

@@ -19,7 +19,7 @@ use std::process::ExitCode;
 #[command(name = "navrl", version, about = "Distributed actor-learner training of gated-encoder DDPG navigation policies")]
 struct Cli {
     /// Log filter (tracing's EnvFilter syntax), e.g. `info` or `navrl_learner=debug`.
-    #[arg(long, global = true, env = "NAVRL_LOG", default_value = "info,zenoh=warn,zenoh_transport=warn")]
+    #[arg(long, global = true, env = "NAVRL_LOG", default_value = "info,zenoh=warn,zenoh_transport=warn,cdr_encoding=error")]
     log: String,
     #[command(subcommand)]
     cmd: Cmd,

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 pub fn navrl() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_navrl"));
-    c.env("NAVRL_LOG", "info,zenoh=warn,zenoh_transport=warn");
+    c.env("NAVRL_LOG", "info,zenoh=warn,zenoh_transport=warn,cdr_encoding=error");
     c
 }
 

@@ -1,0 +1,167 @@
+//! `navrl bench robot`: `navrl robot`'s real path over Zenoh on TCP loopback, from a
+//! scan published to the velocity command received, ROS 2 wire by default.
+//!
+//! The robot runs in this process (the same service `navrl robot` runs, its own
+//! sessions, a client of this benchmark's router, where rmw_zenohd would be), on
+//! weights from the weights topic. Two phases:
+//! - 20 Hz: a scan (with odometry and TF) every period; meanwhile a large weights
+//!   message (H = 2048 by default, about 36 MB, its checksum broken so the robot keeps
+//!   its policy after decoding and hashing all of it) arrives twice;
+//! - flat out: the next scan as soon as the command for the last one arrives.
+//!
+//! `watchdog_max_late_ms` is how late the robot's watchdog timer ever woke over the
+//! run, large messages included.
+
+use anyhow::Result;
+use clap::Args;
+use navrl_policy::{Arch, Ddpg, DdpgConfig};
+use navrl_proto::{encode, Keys, NamedTensor, NetConfig, Weights, F32s};
+use navrl_ros2::msg::*;
+use navrl_ros2::{Node, NodeConfig, Qos};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+#[derive(Args)]
+pub struct RobotBench {
+    /// Seconds at 20 Hz.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Seconds flat out.
+    #[arg(long, default_value_t = 5.0)]
+    flat_seconds: f64,
+    /// Hidden width of the large weights message.
+    #[arg(long, default_value_t = 2048)]
+    large_hidden: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+fn weights(b: &navrl_policy::Bundle, run: &str) -> Weights {
+    let tensors = b.tensors.iter().map(|t| NamedTensor { name: t.name.clone(), shape: t.shape.iter().map(|d| *d as u32).collect(), data: F32s(t.data.clone()) }).collect();
+    Weights { run: run.into(), version: b.version(), meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors }
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+}
+
+fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
+    (q(0.5), q(0.99), *v.last().unwrap())
+}
+
+pub async fn run(b: RobotBench) -> Result<()> {
+    let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    let ep = format!("tcp/127.0.0.1:{}", crate::cli::common::free_port()?);
+    let router = crate::cli::common::open_session(&NetConfig { mode: Some("router".into()), listen: vec![ep.clone()], ..Default::default() }).await?;
+    let client = NetConfig { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
+    let robot_ros = crate::cli::common::open_session(&client).await?;
+    let robot_navrl = crate::cli::common::open_session(&client).await?;
+    let keys = Keys::new("bench").map_err(anyhow::Error::msg)?;
+    let opts = navrl_inference::RobotOptions { cfg: Default::default(), ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let robot = tokio::spawn(navrl_inference::run(robot_navrl.clone(), Some(robot_ros.clone()), opts, async move {
+        let _ = stop_rx.await;
+    }));
+
+    // The benchmark's side: a robot's publishers and a /cmd_vel subscriber.
+    let node = Node::new(router.clone(), NodeConfig { domain: 0, namespace: "/".into(), name: "bench_robot".into(), enclave: "/".into() }).await?;
+    let (scan_p, odom_p, plan_p, tf_p) = (node.publisher::<LaserScan>("/scan", Qos::SENSOR_DATA).await?, node.publisher::<Odometry>("/odom", Qos::DEFAULT).await?, node.publisher::<Path>("/plan", Qos::DEFAULT).await?, node.publisher::<TfMessage>("/tf", Qos::DEFAULT).await?);
+    let (tx, cmds) = mpsc::channel::<(Instant, f64)>();
+    let tx = std::sync::Mutex::new(tx);
+    let _sub = router
+        .declare_subscriber(node.topic::<Twist>("/cmd_vel")?.key)
+        .callback(move |s| {
+            if let Ok(t) = navrl_ros2::decode::<Twist>(&s.payload().to_bytes(), 4096) {
+                let _ = tx.lock().unwrap().send((Instant::now(), t.linear.x));
+            }
+        })
+        .await
+        .map_err(z)?;
+    let arch = Arch::default();
+    let small = encode(&weights(&Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..Default::default() }, 1).export_policy(1), "bench"));
+    let n = 180;
+    let scan = |stamp: u64| LaserScan { header: Header { stamp: Time::from_nanos(stamp), frame_id: "base_link".into() }, angle_min: -std::f32::consts::PI, angle_max: std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.05, range_max: 6.0, ranges: (0..n).map(|i| 2.0 + (i % 11) as f32 * 0.3).collect(), ..Default::default() };
+    let odom = |stamp: u64| {
+        let mut o = Odometry { header: Header { stamp: Time::from_nanos(stamp), frame_id: "odom".into() }, child_frame_id: "base_link".into(), ..Default::default() };
+        o.twist.twist.linear.x = 0.3;
+        o
+    };
+    let plan = Path { header: Header { frame_id: "odom".into(), ..Default::default() }, poses: (0..=40).map(|i| PoseStamped { pose: Pose { position: Point { x: 0.5 * i as f64, y: 0.0, z: 0.0 }, ..Default::default() }, ..Default::default() }).collect() };
+    // One sample: scan (after odometry and TF) out, the next command back.
+    let sample = |cmds: &mpsc::Receiver<(Instant, f64)>| -> Result<Option<(f64, f64)>> {
+        while cmds.try_recv().is_ok() {}
+        let now = wall_ns();
+        tf_p.put(&TfMessage { transforms: vec![] })?;
+        odom_p.put(&odom(now))?;
+        let t = Instant::now();
+        scan_p.put(&scan(now))?;
+        Ok(cmds.recv_timeout(Duration::from_millis(500)).ok().map(|(at, v)| (at.duration_since(t).as_secs_f64() * 1e6, v)))
+    };
+    // Warm up until commands move the robot (weights installed, plan known).
+    let t0 = Instant::now();
+    loop {
+        // Until the robot has subscribed, what is put on the weights key reaches nobody.
+        router.put(keys.weights(), small.clone()).await.map_err(z)?;
+        plan_p.put(&plan)?;
+        if sample(&cmds)?.is_some_and(|(_, v)| v != 0.0) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
+    }
+    let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench");
+    big.tensors[0].data.0[0] += 1.0;
+    let big = encode(&big);
+    let big_len = big.len();
+    let period = Duration::from_millis(50);
+    let steps = (b.seconds / 0.05) as usize;
+    let mut at20 = vec![];
+    let mut next = Instant::now();
+    let mut missed = 0;
+    for k in 0..steps {
+        if k == steps / 3 || k == 2 * steps / 3 {
+            let (r, key, payload) = (router.clone(), keys.weights(), big.clone());
+            tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+        }
+        if k % 20 == 0 {
+            plan_p.put(&plan)?;
+        }
+        match sample(&cmds)? {
+            Some((us, _)) => at20.push(us),
+            None => missed += 1,
+        }
+        next += period;
+        tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
+    }
+    let mut flat = vec![];
+    let t1 = Instant::now();
+    while t1.elapsed().as_secs_f64() < b.flat_seconds {
+        if let Some((us, _)) = sample(&cmds)? {
+            flat.push(us);
+        }
+    }
+    let flat_rate = flat.len() as f64 / t1.elapsed().as_secs_f64();
+    let _ = stop_tx.send(());
+    let summary = robot.await??;
+    for s in [robot_ros, robot_navrl, router] {
+        crate::cli::common::close_session(s).await;
+    }
+    let (p50, p99, max) = quantiles(at20);
+    let (f50, f99, fmax) = quantiles(flat);
+    let st = &summary.stats;
+    if !b.json {
+        println!("20 Hz ({} scans, {missed} without a command): scan published to command received p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us", steps);
+        println!("flat out: {flat_rate:.0} scans/s, p50 {f50:.0} us, p99 {f99:.0} us, max {fmax:.0} us");
+        println!("decision (robot's own): p50 {:.1} us, p99 {:.1} us; watchdog woke at most {:.2} ms late while {} MB weights messages were decoded and refused ({} refused)", st.decide_p50_us, st.decide_p99_us, st.watchdog_max_late_ms, big_len >> 20, st.weights_refused);
+    }
+    println!(
+        "{}",
+        serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed, "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused})
+    );
+    Ok(())
+}
