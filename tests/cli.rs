@@ -26,6 +26,8 @@ fn benches_end_with_a_json_line() {
     assert!(j["updates_per_s"].as_f64().unwrap() > 0.0);
     let j = last_json(&run_ok(&["bench", "inference", "--decisions", "2000", "--json"]));
     assert!(j["p50_us"].as_f64().unwrap() > 0.0 && j["p99_us"].as_f64().unwrap() >= j["p50_us"].as_f64().unwrap());
+    let j = last_json(&run_ok(&["bench", "robot", "--seconds", "2", "--flat-seconds", "1", "--large-hidden", "256", "--json"]));
+    assert!(j["loop_p50_us"].as_f64().unwrap() > 0.0 && j["flat_scans_per_s"].as_f64().unwrap() > 0.0 && j["watchdog_max_late_ms"].as_f64().is_some() && j["large_weights_refused"] == 2, "{j}");
     let j = last_json(&run_ok(&["bench", "replay", "--seconds", "1", "--json"]));
     assert!(j["ingest_transitions_per_s"].as_f64().unwrap() > 0.0 && j["sample_batches_per_s"].as_f64().unwrap() > 0.0 && j["sample_p99_ms"].as_f64().is_some());
 }
@@ -79,4 +81,17 @@ fn bad_input_is_refused_with_a_named_error() {
     let out = navrl().args(["eval", "--weights", junk.to_str().unwrap()]).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("junk.safetensors"));
+    // The robot refuses a bad policy file and a bad [robot] or [ros] section by name.
+    let out = navrl().args(["robot", "--weights", junk.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("junk.safetensors"));
+    for (text, key) in [("[robot]\ncontrol_period = -1.0\n", "robot.control_period"), ("[ros]\nnamespace = \"robot1\"\n", "ros.namespace"), ("[robot]\nstale_ms = 0\n", "robot.stale_ms")] {
+        std::fs::write(&bad, text).unwrap();
+        let out = navrl().args(["robot", "--config", bad.to_str().unwrap()]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains(key), "{key}: {err}");
+    }
+    let out = navrl().args(["sim", "robot"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--world"));
+    let out = navrl().args(["sim", "robot", "--world", world.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("w.yaml"));
 }

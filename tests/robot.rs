@@ -13,7 +13,7 @@
 mod util;
 
 use navrl_policy::{Arch, Ddpg, DdpgConfig};
-use navrl_proto::{decode, encode, Dims, Keys, NamedTensor, Stats, Weights, F32s};
+use navrl_proto::{decode, encode, Dims, Keys, Stats, Weights};
 use navrl_ros2::msg::*;
 use navrl_ros2::{Node, NodeConfig, Qos, RosPublisher};
 use rand::{RngExt, SeedableRng};
@@ -90,9 +90,16 @@ fn policy_bundle(hidden: usize, version: u64) -> navrl_policy::Bundle {
     d.export_policy(version)
 }
 
+/// The test's learner key: the robot is given its public half.
+fn key() -> navrl_proto::auth::SigningKey {
+    navrl_proto::auth::SigningKey::from_bytes(&[0x42; 32])
+}
+
+/// Weights as the learner publishes them: signed.
 fn weights_msg(b: &navrl_policy::Bundle, run: &str) -> Weights {
-    let tensors = b.tensors.iter().map(|t| NamedTensor { name: t.name.clone(), shape: t.shape.iter().map(|d| *d as u32).collect(), data: F32s(t.data.clone()) }).collect();
-    Weights { run: run.into(), version: b.version(), meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors }
+    let mut w = navrl_learner::core::bundle_to_weights(run, b);
+    navrl_proto::auth::sign(&mut w, &key());
+    w
 }
 
 /// Finite weights whose actions are not: +-3e38 in the first layer, mixed signs after.
@@ -135,9 +142,9 @@ impl Harness {
         let pubs = rt.block_on(async { Pubs { scan: node.publisher("/scan", Qos::SENSOR_DATA).await.unwrap(), odom: node.publisher("/odom", Qos::DEFAULT).await.unwrap(), plan: node.publisher("/plan", Qos::DEFAULT).await.unwrap(), tf: node.publisher("/tf", Qos::DEFAULT).await.unwrap() } });
         let cmds: Arc<Mutex<Vec<(Instant, f64, f64)>>> = Default::default();
         let c2 = cmds.clone();
-        let key = node.topic::<Twist>("/cmd_vel").unwrap().key;
+        let cmd_key = node.topic::<Twist>("/cmd_vel").unwrap().key;
         let sub = router
-            .declare_subscriber(key)
+            .declare_subscriber(cmd_key)
             .callback(move |s| {
                 let t = navrl_ros2::decode::<Twist>(&s.payload().to_bytes(), 4096).unwrap();
                 c2.lock().unwrap().push((Instant::now(), t.linear.x, t.angular.z));
@@ -195,6 +202,8 @@ impl Harness {
             let p = dir.path().join("policy.safetensors");
             std::fs::write(&p, policy_bundle(64, 1).to_safetensors()).unwrap();
             cmd.arg("--weights").arg(&p);
+        } else {
+            cmd.arg("--weights-public-key").arg(navrl_proto::auth::hex(key().verifying_key().as_bytes()));
         }
         let robot = Proc::start(cmd);
         Harness { router, _node: node, scene, cmds, sent, stats, stop, feeder: Some(feeder), robot: Some(robot), keys, dir }
@@ -334,12 +343,21 @@ fn watchdog_stops_within_one_period_for_every_reason() {
     table.push(("stale_stamp", case(&h, "stale_stamp", |h| Onset::Scan(h.set(|s| s.scan_lag_ms = 400)), restore(|s| s.scan_lag_ms = 0))));
     table.push(("nan_ahead", case(&h, "nan_ahead", |h| Onset::Scan(h.set(|s| s.nan_front = true)), restore(|s| s.nan_front = false))));
     table.push(("obstacle", case(&h, "obstacle", |h| Onset::Scan(h.set(|s| s.front = 0.15)), restore(|s| s.front = 6.0))));
-    // A weights message with a NaN is refused; the robot keeps driving on version 1.
+    // A weights message with a NaN is refused, and so are unsigned and forged ones
+    // (a forger's highest version included); the robot keeps driving on version 1.
     h.wait_driving(Duration::from_secs(5));
     let mut bad = weights_msg(&policy_bundle(64, 2), "robottest");
     bad.tensors[0].data.0[3] = f32::NAN;
+    // One at a time: the installer's mailbox keeps only the newest payload.
     h.publish_weights(&bad);
-    h.wait_stat("weights refused", |s| s.weights_refused >= 1);
+    h.wait_stat("the NaN weights refused", |s| s.weights_refused >= 1);
+    let mut unsigned = navrl_learner::core::bundle_to_weights("robottest", &policy_bundle(64, 2));
+    h.publish_weights(&unsigned);
+    h.wait_stat("the unsigned weights refused", |s| s.weights_refused >= 2);
+    unsigned.version = u64::MAX;
+    navrl_proto::auth::sign(&mut unsigned, &navrl_proto::auth::SigningKey::from_bytes(&[7; 32]));
+    h.publish_weights(&unsigned);
+    h.wait_stat("the forged weights refused", |s| s.weights_refused >= 3);
     let t = Instant::now();
     std::thread::sleep(PERIOD * 6);
     let after: Vec<_> = h.cmds.lock().unwrap().iter().filter(|c| c.0 > t).cloned().collect();
@@ -368,7 +386,7 @@ fn watchdog_stops_within_one_period_for_every_reason() {
     let s = &summary["stats"];
     eprintln!("watchdog reaction (ms): {:?}; robot summary: {summary}", table.iter().map(|(r, d)| (r, (d.as_secs_f64() * 1e4).round() / 10.0)).collect::<Vec<_>>());
     assert!(s["watchdog_max_late_ms"].as_f64().unwrap() < 50.0, "{summary}");
-    assert_eq!(s["weights_refused"], 1, "{summary}");
+    assert_eq!(s["weights_refused"], 3, "{summary}");
     for (topic, c) in s["inputs"].as_array().unwrap().iter().map(|c| (c["topic"].as_str().unwrap().to_string(), c)) {
         let refused: u64 = c["refused"].as_array().unwrap().iter().map(|r| r[1].as_u64().unwrap()).sum();
         assert_eq!(c["received"].as_u64().unwrap(), c["accepted"].as_u64().unwrap() + refused, "{topic}: {c}");

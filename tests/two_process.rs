@@ -24,9 +24,16 @@ fn replay_and_learner_with_workers_in_another_process() {
     server.arg("--config").arg(&cfg).arg("--runs-dir").arg(dir.path()).arg("--listen").arg(&endpoint);
     let mut server = Proc::start(server);
 
+    // The learner's public key, written beside its signing key when it starts.
+    let public = dir.path().join("twoproc/weights.key.pub");
+    let t = Instant::now();
+    while !public.exists() {
+        assert!(t.elapsed() < Duration::from_secs(30), "the learner wrote no public key");
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let worker = |steps: &str| {
         let mut w = navrl();
-        w.args(["worker", "--id", "w0", "--run", "twoproc", "--max-env-steps", steps]).arg("--config").arg(&cfg).arg("--connect").arg(&endpoint);
+        w.args(["worker", "--id", "w0", "--run", "twoproc", "--max-env-steps", steps]).arg("--config").arg(&cfg).arg("--connect").arg(&endpoint).arg("--weights-public-key").arg(&public);
         Proc::start(w)
     };
 

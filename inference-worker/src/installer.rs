@@ -31,11 +31,13 @@ pub struct Installer {
     counters: Arc<Mutex<RobotCounters>>,
     /// Architecture the robot accepts (any when None).
     arch: Option<Arch>,
+    /// Whose signature weights must carry.
+    trust: navrl_proto::Trust,
 }
 
 impl Installer {
-    pub fn new(arch: Option<Arch>, counters: Arc<Mutex<RobotCounters>>) -> Arc<Installer> {
-        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), counters, arch })
+    pub fn new(arch: Option<Arch>, trust: navrl_proto::Trust, counters: Arc<Mutex<RobotCounters>>) -> Arc<Installer> {
+        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), counters, arch, trust })
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Slots> {
@@ -80,6 +82,9 @@ impl Installer {
         let current = self.newest.load(Ordering::Acquire);
         if w.version <= current {
             return;
+        }
+        if let Err(e) = self.trust.check(&w) {
+            return self.refuse(format!("version {}: {e}", w.version));
         }
         let version = w.version;
         let b = Bundle::from_parts(w.meta, w.tensors.into_iter().map(|t| (t.name, t.shape.iter().map(|d| *d as usize).collect(), t.data.0)));
@@ -141,13 +146,13 @@ mod tests {
         if poison {
             tensors[0].data.0[0] = f32::NAN;
         }
-        encode(&Weights { run: "r".into(), version, meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors })
+        encode(&Weights { run: "r".into(), version, meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors, signature: vec![] })
     }
 
     #[test]
     fn newest_valid_version_wins() {
         let counters: Arc<Mutex<RobotCounters>> = Default::default();
-        let inst = Installer::new(None, counters.clone());
+        let inst = Installer::new(None, navrl_proto::Trust::Anyone, counters.clone());
         inst.build(&weights(3, false));
         assert_eq!(inst.take().unwrap().version, 3);
         assert!(inst.take().is_none(), "taken once");

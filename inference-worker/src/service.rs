@@ -44,6 +44,8 @@ pub struct RobotOptions {
     pub policy: Option<Policy>,
     /// Architecture accepted from the weights topic (any when None).
     pub arch: Option<Arch>,
+    /// Whose signature weights from the topic must carry.
+    pub trust: navrl_proto::Trust,
 }
 
 /// What the robot did, at exit.
@@ -71,7 +73,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     let counters: Arc<Mutex<RobotCounters>> = Default::default();
     let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Default::default() });
     let health = Arc::new(Health::new(mode == Mode::Ros));
-    let installer = Installer::new(opts.arch.clone(), counters.clone());
+    let installer = Installer::new(opts.arch.clone(), opts.trust.clone(), counters.clone());
     let last_stamp = Arc::new(AtomicU64::new(0));
 
     // Outputs and inputs of the chosen transport; the handles live until the end.

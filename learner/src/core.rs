@@ -48,13 +48,14 @@ pub fn to_batch(s: SampleBatch) -> Batch {
     }
 }
 
-/// A policy bundle on the wire.
+/// A policy bundle on the wire (unsigned; see `navrl_proto::auth::sign`).
 pub fn bundle_to_weights(run: &str, b: &Bundle) -> Weights {
     Weights {
         run: run.to_string(),
         version: b.version(),
         meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(),
         tensors: b.tensors.iter().map(|t| NamedTensor { name: t.name.clone(), shape: t.shape.iter().map(|d| *d as u32).collect(), data: F32s(t.data.clone()) }).collect(),
+        signature: vec![],
     }
 }
 

@@ -48,6 +48,8 @@ pub struct LearnerConfig {
     /// Lockstep: transitions expected per round (workers x envs x steps).
     pub lockstep_transitions: u64,
     pub stats_interval_ms: u64,
+    /// The replay server whose inserts count as environment steps (evaluation times).
+    pub replay_id: String,
 }
 
 impl Default for LearnerConfig {
@@ -63,6 +65,7 @@ impl Default for LearnerConfig {
             lockstep_updates: 0,
             lockstep_transitions: 0,
             stats_interval_ms: 1_000,
+            replay_id: "replay-0".into(),
         }
     }
 }
@@ -117,6 +120,8 @@ pub struct LearnerIo {
     pub val_scenarios: Vec<Arc<Scenario>>,
     pub env: EnvConfig,
     pub shared: Arc<LearnerShared>,
+    /// Signs every weights message (consumers verify it); None publishes them unsigned.
+    pub signer: Option<navrl_proto::auth::SigningKey>,
 }
 
 const CSV_HEADER: &str = "split,env_steps,updates,version,wall_s,success_rate,collision_rate,unit_collision_rate,timeout_rate,spl,path_length,path_cost,jitter,turning,pauses,min_clearance,return\n";
@@ -154,12 +159,20 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).await.map_err(z)?;
     let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
-    let replay_stats = session.declare_subscriber(format!("navrl/{}/stats/replay/*", keys.run())).with(RingChannel::new(4)).await.map_err(z)?;
+    let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
 
+    let signer = io.signer.clone();
+    let wire = |b: &Bundle| {
+        let mut w = bundle_to_weights(keys.run(), b);
+        if let Some(k) = &signer {
+            navrl_proto::auth::sign(&mut w, k);
+        }
+        encode(&w)
+    };
     // The first weights (or the resumed ones) go out before any update.
     let first = core.publish();
-    let mut latest: Vec<u8> = encode(&bundle_to_weights(keys.run(), &first));
+    let mut latest: Vec<u8> = wire(&first);
     let _ = weights_pub.put(latest.clone()).await;
     io.shared.version.store(core.version, Ordering::Relaxed);
 
@@ -198,7 +211,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
             }
             w = weights_rx.recv() => {
                 let Some((bundle, st)) = w else { break };
-                latest = encode(&bundle_to_weights(keys.run(), &bundle));
+                latest = wire(&bundle);
                 if let Err(e) = weights_pub.put(latest.clone()).await {
                     tracing::warn!("learner: weights publish failed: {e}");
                 }
@@ -215,7 +228,13 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
             r = replay_stats.recv_async() => {
                 if let Ok(s) = r {
                     if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
-                        env_steps.fetch_max(st.inserted, Ordering::Relaxed);
+                        // No replay server inserts a billion transitions between two stats.
+                        let before = env_steps.load(Ordering::Relaxed);
+                        if st.inserted <= before.saturating_add(1_000_000_000) {
+                            env_steps.fetch_max(st.inserted, Ordering::Relaxed);
+                        } else {
+                            tracing::warn!("learner: ignored replay stats claiming {} inserts (had {before})", st.inserted);
+                        }
                     }
                 }
             }
@@ -359,7 +378,7 @@ fn update_loop(
         std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness\n").with_context(|| format!("writing {}", train_csv.display()))?;
     }
     let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
-    let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1) + 1) * cfg.eval_every_env_steps.max(1);
+    let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
     let mut window = (Instant::now(), core.updates);
     let mut ups = 0.0f32;
     let mut staleness = 0.0f64;
@@ -411,7 +430,7 @@ fn update_loop(
         }
         let steps = env_steps.load(Ordering::Relaxed);
         if cfg.eval_every_env_steps > 0 && steps >= next_eval && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
-            next_eval = (steps / cfg.eval_every_env_steps + 1) * cfg.eval_every_env_steps;
+            next_eval = (steps / cfg.eval_every_env_steps).saturating_add(1).saturating_mul(cfg.eval_every_env_steps);
             let policy = core.policy().context("exporting the policy for evaluation")?;
             for (split, scenarios) in [("val", &io.val_scenarios), ("test", &io.test_scenarios)] {
                 if scenarios.is_empty() {

@@ -65,6 +65,22 @@ pub struct Arch {
     pub ppo_encoder: bool,
 }
 
+impl Arch {
+    /// Sizes a consumer accepts from a file or the wire, and finite mixing weights.
+    pub fn check_bounds(&self) -> Result<(), String> {
+        if self.adim != 2 {
+            return Err(format!("adim {} (navrl acts in 2 dimensions)", self.adim));
+        }
+        if self.latent == 0 || self.latent > 4096 || self.hidden == 0 || self.hidden > 16384 || self.obs.sectors > 4096 {
+            return Err(format!("sizes latent {} hidden {} sectors {} are outside 1..=4096, 1..=16384, 0..=4096", self.latent, self.hidden, self.obs.sectors));
+        }
+        if !(self.alpha.is_finite() && self.beta.is_finite() && self.beta >= 0.0) {
+            return Err(format!("alpha {} and beta {} must be finite, beta >= 0", self.alpha, self.beta));
+        }
+        Ok(())
+    }
+}
+
 impl Default for Arch {
     fn default() -> Self {
         Arch { variant: Variant::Full, obs: ObsConfig::default(), adim: 2, latent: 32, hidden: 128, alpha: 0.5, beta: 0.1, ppo_encoder: false }

@@ -43,6 +43,7 @@ impl Policy {
     pub fn from_bundle(b: &Bundle, expect: Option<&Arch>) -> Result<Policy, WeightsError> {
         b.verify()?;
         let arch = b.arch(expect)?;
+        b.check_fits(&arch)?;
         let design = Design::of(&arch);
         let normalizer = get_normalizer(b, arch.obs.state_dim())?;
         let mut rng = rand::rngs::SmallRng::seed_from_u64_compat(0);
@@ -196,6 +197,27 @@ mod tests {
         assert!((one[0] - out[0]).abs() < 1e-5 && (one[1] - out[1]).abs() < 1e-5);
         let wrong = Arch { hidden: 13, ..arch.clone() };
         assert!(Policy::from_safetensors(&bytes, Some(&wrong)).is_err());
+    }
+
+    /// Metadata a hostile peer could send: refused with a reason, never a panic or a
+    /// huge allocation.
+    #[test]
+    fn hostile_metadata_is_refused() {
+        let arch = Arch { hidden: 16, latent: 8, ..Arch::default() };
+        let good = Ddpg::<f32>::new(arch.clone(), DdpgConfig::default(), 1).export_policy(2);
+        let tamper = |key: &str, f: &dyn Fn(&mut serde_json::Value)| {
+            let mut b = good.clone();
+            let mut v: serde_json::Value = serde_json::from_str(&b.meta[key]).unwrap();
+            f(&mut v);
+            b.meta.insert(key.into(), v.to_string());
+            b.seal();
+            Policy::from_bundle(&b, None).map(|_| ()).unwrap_err().to_string()
+        };
+        assert!(tamper("navrl.normalizer", &|v| v["clip"] = (-1.0).into()).contains("clip"));
+        assert!(tamper("navrl.normalizer", &|v| v["eps"] = 0.0.into()).contains("eps"));
+        assert!(tamper("navrl.arch", &|v| v["hidden"] = 1_000_000.into()).contains("hidden"));
+        assert!(tamper("navrl.arch", &|v| v["hidden"] = 4096.into()).contains("holds"));
+        assert!(tamper("navrl.arch", &|v| v["beta"] = f64::NAN.into()).contains("beta") || tamper("navrl.arch", &|v| v["beta"] = (-1.0).into()).contains("beta"));
     }
 
     /// The batch-1 plan against the networks' own forward pass, for every variant and

@@ -37,6 +37,24 @@ pub enum WeightsError {
     Shape { name: String, got: Vec<usize>, want: Vec<usize> },
     #[error("tensor `{0}` is not float32")]
     Dtype(String),
+    #[error("{path}: {reason}")]
+    File { path: String, reason: String },
+}
+
+/// Largest weights or checkpoint file read (bytes): far above any navrl network, far
+/// below what would hurt to allocate.
+pub const MAX_FILE: u64 = 1 << 30;
+
+/// Reads a weights or checkpoint file, refusing one larger than [`MAX_FILE`] before
+/// reading it.
+pub fn read_file(path: &std::path::Path) -> Result<Bundle, WeightsError> {
+    let err = |reason: String| WeightsError::File { path: path.display().to_string(), reason };
+    let len = std::fs::metadata(path).map_err(|e| err(e.to_string()))?.len();
+    if len > MAX_FILE {
+        return Err(err(format!("{len} bytes, more than the {MAX_FILE}-byte limit for a weights file")));
+    }
+    let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    Bundle::from_safetensors(&bytes).map_err(|e| err(e.to_string()))
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -162,6 +180,7 @@ impl Bundle {
     pub fn arch(&self, expect: Option<&Arch>) -> Result<Arch, WeightsError> {
         let s = self.meta.get("navrl.arch").ok_or(WeightsError::MissingMeta("navrl.arch"))?;
         let a: Arch = serde_json::from_str(s).map_err(|e| WeightsError::Arch(format!("unreadable: {e}")))?;
+        a.check_bounds().map_err(WeightsError::Arch)?;
         if let Some(want) = expect {
             if a != *want {
                 return Err(WeightsError::Arch(format!(
@@ -171,6 +190,18 @@ impl Bundle {
             }
         }
         Ok(a)
+    }
+
+    /// Networks are built before their tensors load: an architecture whose hidden
+    /// layer alone needs more values than the bundle holds is refused before anything
+    /// that large is allocated.
+    pub fn check_fits(&self, a: &Arch) -> Result<(), WeightsError> {
+        let held: usize = self.tensors.iter().map(|t| t.data.len()).sum();
+        let needed = a.hidden * a.hidden;
+        if needed > held {
+            return Err(WeightsError::Arch(format!("architecture declares hidden {} ({needed} weights in one layer), the bundle holds {held} values in all", a.hidden)));
+        }
+        Ok(())
     }
 
     pub fn version(&self) -> u64 {

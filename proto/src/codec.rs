@@ -8,9 +8,10 @@
 //! | 7 | reserved (0) |
 //!
 //! Decoding checks, in order: size limit of the kind, header, kind, the bincode body
-//! (with the same byte limit, so a hostile length prefix cannot allocate), no
-//! trailing bytes, then the message's own validation (finite floats, the run's
-//! dimensions, consistent lengths). bincode is pinned to 2.0.x and used only here.
+//! (with the kind's byte limit, so a hostile length prefix cannot allocate more than
+//! that kind may ever hold), no trailing bytes, then the message's own validation
+//! (finite floats, the run's dimensions, consistent lengths). bincode is pinned to
+//! 2.0.x and used only here.
 
 use crate::error::ProtoError;
 use bincode::{Decode, Encode};
@@ -20,8 +21,6 @@ pub const MAGIC: [u8; 4] = *b"NVRL";
 pub const SCHEMA_VERSION: u16 = 2;
 pub const HEADER: usize = 8;
 
-/// Largest body bincode will accept for any kind (the per-kind limits are lower).
-const BODY_LIMIT: usize = 256 << 20;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]
@@ -88,22 +87,45 @@ pub trait Message: Encode + Decode<()> {
     fn validate(&self, dims: &Dims) -> Result<(), ProtoError>;
 }
 
-fn config() -> impl bincode::config::Config {
-    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<BODY_LIMIT>()
+/// The wire configuration, with `N` as the most bytes a body may make bincode reserve.
+fn config<const N: usize>() -> impl bincode::config::Config {
+    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<N>()
 }
+
+/// Decodes a body under the limit of its kind, so that a length prefix in a small
+/// payload cannot reserve more than that kind may ever need.
+fn decode_body<M: Message>(body: &[u8]) -> Result<(M, usize), bincode::error::DecodeError> {
+    macro_rules! under {
+        ($n:expr) => {
+            bincode::decode_from_slice(body, config::<{ $n }>())
+        };
+    }
+    match M::KIND {
+        Kind::Transitions => under!(32 << 20),
+        Kind::SampleRequest => under!(4 << 10),
+        Kind::SampleBatch => under!(64 << 20),
+        Kind::Weights => under!(128 << 20),
+        Kind::Stats => under!(1 << 20),
+        Kind::SensorFrame => under!(1 << 20),
+        Kind::Command => under!(4 << 10),
+    }
+}
+
+/// The largest payload of any kind: the transport's message size limit.
+pub const MAX_PAYLOAD: usize = 128 << 20;
 
 /// Header + body.
 pub fn encode<M: Message>(m: &M) -> Vec<u8> {
     // A sizing pass first (float arrays cost one add each): growing a Vec to a 158 KB
     // sample batch would copy it about ten times over.
     let mut size = bincode::enc::write::SizeWriter::default();
-    bincode::encode_into_writer(m, &mut size, config()).expect("sizing cannot fail");
+    bincode::encode_into_writer(m, &mut size, config::<MAX_PAYLOAD>()).expect("sizing cannot fail");
     let mut out = Vec::with_capacity(HEADER + size.bytes_written);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
     out.push(M::KIND as u8);
     out.push(0);
-    bincode::encode_into_std_write(m, &mut out, config()).expect("encoding into a Vec cannot fail");
+    bincode::encode_into_std_write(m, &mut out, config::<MAX_PAYLOAD>()).expect("encoding into a Vec cannot fail");
     out
 }
 
@@ -141,7 +163,7 @@ pub fn decode_unvalidated<M: Message>(bytes: &[u8]) -> Result<M, ProtoError> {
     if got != want {
         return Err(ProtoError::WrongKind { want: want.name(), got: got.name() });
     }
-    let (m, used): (M, usize) = bincode::decode_from_slice(&bytes[HEADER..], config()).map_err(|e| ProtoError::Body { kind: want.name(), reason: e.to_string() })?;
+    let (m, used): (M, usize) = decode_body(&bytes[HEADER..]).map_err(|e| ProtoError::Body { kind: want.name(), reason: e.to_string() })?;
     let trailing = bytes.len() - HEADER - used;
     if trailing != 0 {
         return Err(ProtoError::Trailing { kind: want.name(), trailing });
@@ -217,6 +239,20 @@ mod tests {
         assert!(matches!(decode::<TransitionBatch>(&bytes, &D), Err(ProtoError::Body { .. })));
     }
 
+    #[test]
+    fn each_kind_reserves_at_most_its_own_limit() {
+        // A stats message whose `rejected` list claims 100,000 entries (a few MB, well
+        // under the largest kind's limit): refused on the stats kind's own 1 MiB.
+        let mut s = b"NVRL\x02\x00\x05\x00".to_vec();
+        s.extend_from_slice(&0u32.to_le_bytes());
+        s.extend_from_slice(&[0; 64]);
+        s.extend_from_slice(&100_000u64.to_le_bytes());
+        match decode::<Stats>(&s, &D) {
+            Err(ProtoError::Body { reason, .. }) => assert!(reason.contains("Limit"), "{reason}"),
+            other => panic!("{other:?}"),
+        }
+    }
+
     proptest! {
         #[test]
         fn random_bytes_never_panic(data in proptest::collection::vec(any::<u8>(), 0..2048)) {
@@ -251,7 +287,7 @@ mod tests {
             let mut b = batch(n, base);
             b.policy_version = vec![version; n];
             prop_assert_eq!(decode::<TransitionBatch>(&encode(&b), &D).unwrap(), b);
-            let w = Weights { run: "r".into(), version, meta: vec![("k".into(), "v".into())], tensors: vec![NamedTensor { name: "t".into(), shape: vec![2, 3], data: F32s(vec![1.0; 6]) }] };
+            let w = Weights { run: "r".into(), version, meta: vec![("k".into(), "v".into())], tensors: vec![NamedTensor { name: "t".into(), shape: vec![2, 3], data: F32s(vec![1.0; 6]) }], signature: vec![3; 64] };
             prop_assert_eq!(decode::<Weights>(&encode(&w), &D).unwrap(), w);
         }
     }

@@ -9,7 +9,9 @@
 //! - [`keys`]: key expressions.
 //! - [`net`]: the Zenoh session configuration shared by all roles.
 //! - [`error`]: why a payload was refused.
+//! - [`auth`]: ed25519-signed weights.
 
+pub mod auth;
 pub mod codec;
 pub mod error;
 pub mod floats;
@@ -17,7 +19,8 @@ pub mod keys;
 pub mod messages;
 pub mod net;
 
-pub use codec::{decode, decode_unvalidated, encode, peek_kind, Dims, Kind, Message};
+pub use auth::Trust;
+pub use codec::{decode, decode_unvalidated, encode, peek_kind, Dims, Kind, Message, MAX_PAYLOAD};
 pub use error::ProtoError;
 pub use floats::F32s;
 pub use keys::Keys;

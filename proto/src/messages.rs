@@ -190,12 +190,18 @@ pub struct Weights {
     pub version: u64,
     pub meta: Vec<(String, String)>,
     pub tensors: Vec<NamedTensor>,
+    /// ed25519 signature of the learner over run, version and metadata (which holds
+    /// the tensors' checksum); empty when unsigned. See [`crate::auth`].
+    pub signature: Vec<u8>,
 }
 
 impl Message for Weights {
     const KIND: Kind = Kind::Weights;
     fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
         check_id("run", &self.run)?;
+        if !(self.signature.is_empty() || self.signature.len() == 64) {
+            return Err(ProtoError::Invalid { field: "signature", reason: format!("{} bytes, an ed25519 signature has 64", self.signature.len()) });
+        }
         if self.tensors.is_empty() {
             return Err(ProtoError::Invalid { field: "tensors", reason: "no tensors".into() });
         }
@@ -233,8 +239,13 @@ pub struct ReplayStats {
     pub pending: u64,
     /// Whether the limiter currently accepts inserts (workers hold back when false).
     pub accepting: bool,
-    /// Per (worker, epoch) origin: the workers' acknowledgement and exact accounting.
+    /// Per (worker, epoch) origin: the workers' acknowledgement and exact accounting,
+    /// most recently active first (idle origins are retired and not listed).
     pub origins: Vec<OriginStats>,
+    /// Why the log cannot write, while it cannot (nothing is acknowledged then).
+    pub durability_error: String,
+    pub snapshot_failures: u64,
+    pub retired_origins: u64,
 }
 
 /// Bookkeeping of one origin at the replay server.
@@ -298,6 +309,8 @@ pub struct WorkerStats {
     pub policy_version: u64,
     /// Versions behind the newest seen.
     pub policy_lag: u64,
+    /// Weights messages refused (unsigned, forged, malformed, mismatched).
+    pub weights_refused: u64,
     pub success_rate: f32,
     pub mean_return: f32,
     pub steps_per_s: f32,

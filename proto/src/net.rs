@@ -21,6 +21,14 @@ pub struct NetConfig {
     pub multicast_scouting: bool,
     /// A Zenoh JSON5 configuration file used as the base.
     pub zenoh_config: Option<PathBuf>,
+    /// The learner's weights signing key (made on first use; `<file>.pub` holds its
+    /// public half). `navrl train` and `navrl learner` default to `<run dir>/weights.key`.
+    pub weights_key: Option<PathBuf>,
+    /// The key weights must be signed with: 64 hex characters, or a file holding them
+    /// (e.g. the learner's `weights.key.pub`).
+    pub weights_public_key: Option<String>,
+    /// Accept unsigned weights, and weights signed by anyone.
+    pub insecure: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +42,15 @@ pub enum NetError {
 }
 
 impl NetConfig {
+    /// What weights this process accepts.
+    pub fn trust(&self) -> Result<crate::auth::Trust, NetError> {
+        match (&self.weights_public_key, self.insecure) {
+            (_, true) => Ok(crate::auth::Trust::Anyone),
+            (Some(k), false) => crate::auth::Trust::from_public(k).map_err(|e| NetError::Key { key: "net.weights_public_key".into(), reason: e.to_string() }),
+            (None, false) => Err(NetError::Key { key: "net.weights_public_key".into(), reason: "not set: give the learner's public key (it prints it, and writes it beside its key as weights.key.pub) with --weights-public-key, or accept unsigned weights with --insecure".into() }),
+        }
+    }
+
     /// Applies `NAVRL_ZENOH_*` environment overrides.
     pub fn with_env(mut self) -> Result<NetConfig, NetError> {
         let list = |s: String| s.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect::<Vec<_>>();
@@ -98,6 +115,8 @@ impl NetConfig {
         }
         // A dead peer should be noticed in seconds, not the default 10 s.
         set("transport/link/tx/lease", "3000".into())?;
+        // No message larger than navrl's largest kind (weights), instead of Zenoh's 1 GiB.
+        set("transport/link/rx/max_message_size", (crate::codec::MAX_PAYLOAD + 4096).to_string())?;
         Ok(c)
     }
 }
@@ -112,6 +131,7 @@ mod tests {
         let z = n.to_zenoh().unwrap();
         assert!(z.get_json("mode").unwrap().contains("router"));
         assert_eq!(z.get_json("scouting/multicast/enabled").unwrap(), "false");
+        assert_eq!(z.get_json("transport/link/rx/max_message_size").unwrap(), ((128 << 20) + 4096).to_string());
         let bad = NetConfig { mode: Some("hub".into()), ..Default::default() };
         assert!(bad.to_zenoh().unwrap_err().to_string().contains("hub"));
         let bad = NetConfig { listen: vec!["carrier-pigeon/x".into()], ..Default::default() };

@@ -12,6 +12,12 @@
 //! origin whose ranges fragment past `max_ranges` takes only seqs that join an
 //! existing range until its holes fill. Memory per origin is therefore bounded, and
 //! sparse seqs under another origin cannot make the server give anything up.
+//!
+//! An origin with nothing missing and silent past a window is retired: it leaves the
+//! stats and is kept as its watermark alone (revived as it was if its worker speaks
+//! again). Retired origins are kept up to a limit, the oldest starts forgotten first;
+//! an origin from a worker start at or before the newest one forgotten is refused,
+//! since its duplicates could no longer be told apart.
 
 use navrl_proto::Refusal;
 use serde::{Deserialize, Serialize};
@@ -60,6 +66,9 @@ pub struct Stream {
     /// Seqs below the origin's floor that never arrived.
     pub lost: u64,
     pub refusals: VecDeque<Refusal>,
+    /// Wall-clock ms of its last batch.
+    #[serde(default)]
+    pub last_ms: u64,
 }
 
 mod ranges {
@@ -167,6 +176,25 @@ pub struct Origins {
     /// Keyed by (worker, epoch); stored as a list in files (JSON keys are strings).
     #[serde(with = "as_list")]
     pub streams: BTreeMap<(String, u64), Stream>,
+    /// Retired origins: their watermarks.
+    #[serde(with = "watermarks")]
+    pub retired: BTreeMap<(String, u64), u64>,
+    /// Origins of worker starts before this epoch that are neither live nor retired
+    /// were forgotten.
+    pub horizon: u64,
+}
+
+mod watermarks {
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+    use std::collections::BTreeMap;
+
+    pub fn serialize<S: Serializer>(m: &BTreeMap<(String, u64), u64>, s: S) -> Result<S::Ok, S::Error> {
+        m.iter().collect::<Vec<_>>().serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<BTreeMap<(String, u64), u64>, D::Error> {
+        Ok(Vec::<((String, u64), u64)>::deserialize(d)?.into_iter().collect())
+    }
 }
 
 mod as_list {
@@ -186,10 +214,47 @@ mod as_list {
 impl Origins {
     fn stream(&mut self, worker: &str, epoch: u64) -> &mut Stream {
         // Looked up before inserting, so the common case allocates no key.
-        if !self.streams.contains_key(&(worker.to_string(), epoch)) {
-            self.streams.insert((worker.to_string(), epoch), Stream::default());
+        let key = (worker.to_string(), epoch);
+        if !self.streams.contains_key(&key) {
+            // A retired origin comes back as it left: its watermark.
+            let next = self.retired.remove(&key).unwrap_or(0);
+            self.streams.insert(key.clone(), Stream { next, ..Stream::default() });
         }
-        self.streams.get_mut(&(worker.to_string(), epoch)).expect("just inserted")
+        self.streams.get_mut(&key).expect("just inserted")
+    }
+
+    /// Whether batches of this origin can still be told from duplicates.
+    pub fn check_live(&self, worker: &str, epoch: u64) -> Result<(), String> {
+        let key = (worker.to_string(), epoch);
+        if epoch < self.horizon && !self.streams.contains_key(&key) && !self.retired.contains_key(&key) {
+            return Err(format!("origin ({worker}, epoch {epoch}) is from before the oldest origin still remembered (epoch {}): restart the worker", self.horizon));
+        }
+        Ok(())
+    }
+
+    pub fn touch(&mut self, worker: &str, epoch: u64, now_ms: u64) {
+        if let Some(s) = self.streams.get_mut(&(worker.to_string(), epoch)) {
+            s.last_ms = now_ms;
+        }
+    }
+
+    /// Retires an origin (complete and idle): only its watermark stays. Beyond `limit`
+    /// retired origins, the oldest worker starts are forgotten.
+    pub fn retire(&mut self, key: &(String, u64), limit: usize) {
+        if let Some(s) = self.streams.remove(key) {
+            self.retired.insert(key.clone(), s.next);
+        }
+        let limit = limit.max(1);
+        if self.retired.len() > limit {
+            // Forget the oldest starts in one sweep, down to 90 % of the limit.
+            let mut by_epoch: Vec<(u64, (String, u64))> = self.retired.keys().map(|k| (k.1, k.clone())).collect();
+            by_epoch.sort();
+            let drop = self.retired.len() - limit * 9 / 10;
+            for (e, k) in by_epoch.into_iter().take(drop) {
+                self.horizon = self.horizon.max(e + 1);
+                self.retired.remove(&k);
+            }
+        }
     }
 
     /// The origin's floor: the seqs below it are resolved (lost where never seen).
@@ -322,6 +387,25 @@ mod tests {
             o.refuse("w", 0, &[10 + k], "x", &L);
         }
         assert_eq!(stream(&o).refusals.len(), REFUSALS_KEPT);
+    }
+
+    #[test]
+    fn idle_origins_retire_and_come_back() {
+        let mut o = Origins::default();
+        for e in 1..=5u64 {
+            for q in 0..3 {
+                o.admit("w", e, q, &L);
+            }
+            o.retire(&("w".to_string(), e), 3);
+        }
+        assert!(o.streams.is_empty());
+        assert!(o.retired.len() <= 3, "the limit holds");
+        assert_eq!(o.horizon, 3, "epochs 1 and 2 forgotten");
+        assert!(o.check_live("w", 1).is_err() && o.check_live("w", 4).is_ok() && o.check_live("w", 9).is_ok());
+        // A retired origin's worker speaks again: old seqs are duplicates, new ones new.
+        assert_eq!(o.admit("w", 4, 2, &L), Admit::Duplicate);
+        assert_eq!(o.admit("w", 4, 3, &L), Admit::New);
+        assert!(!o.retired.contains_key(&("w".to_string(), 4)));
     }
 
     #[test]

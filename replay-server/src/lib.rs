@@ -5,7 +5,8 @@
 //! - [`table`]: uniform and FIFO tables (structure of arrays).
 //! - [`limiter`]: Reverb's samples-per-insert rate limiter.
 //! - [`dedup`]: exactly-once bookkeeping by origin, gap counts.
-//! - [`persist`]: snapshot + append log, checksummed, atomic renames.
+//! - [`persist`]: snapshots and log replay, checksummed, atomic renames.
+//! - [`wal`]: the write-ahead log's writer thread, group commit, failure recovery.
 //! - [`state`]: the state machine tying them together (no networking).
 //! - [`service`]: the Zenoh side: subscriber, queryable, stats, liveliness.
 
@@ -15,6 +16,7 @@ pub mod persist;
 pub mod service;
 pub mod state;
 pub mod table;
+pub mod wal;
 
 pub use service::{run, ReplayHandle};
 pub use state::{ReplayConfig, ReplayState};

@@ -1,33 +1,36 @@
-//! Durability of the replay server: a periodic snapshot plus an append log.
+//! Durability of the replay server: snapshots plus a write-ahead log ([`crate::wal`]).
 //!
 //! Files in the data directory:
 //! - `snapshot.bin`: the whole state (table items in order, origin bookkeeping,
-//!   counters), written to `snapshot.bin.tmp`, synced, then renamed over the old one;
-//! - `log-<generation>.bin`: every accepted insert since that snapshot, as framed
-//!   records `[len u32][crc32 u32][transition batch payload]`.
+//!   counters) as of the start of its log generation, written to `snapshot.bin.tmp`,
+//!   synced, then renamed; the one it replaces is kept as `snapshot.prev.bin`;
+//! - `log-<generation>.bin`: every record accepted since that generation began, framed
+//!   `[len u32][crc32 u32][payload]`.
 //!
-//! The log is buffered and written out every flush interval (1 s by default), so a
-//! SIGKILL loses at most that much; a clean shutdown (SIGTERM) flushes everything.
-//! On start the snapshot is checked (magic, version, length, CRC) and the log replayed
-//! record by record; the first bad record ends the replay, is reported, and the rest
-//! of that log is set aside (renamed `.corrupt`), never loaded blindly.
+//! Logs are deleted only once two snapshots cover them: a corrupt `snapshot.bin` is
+//! recovered from `snapshot.prev.bin` and the logs since it, and with no sound snapshot
+//! at all from every log still there. On start each file is checked (magic, version,
+//! length, CRC, declared sizes against the file) and the logs replayed record by record;
+//! the first bad record ends a log's replay, is reported, and its tail is set aside
+//! (`.corrupt`), never loaded blindly.
 
 use crate::dedup::Origins;
 use crate::limiter::RateLimiter;
 use crate::table::{Item, Table};
 use std::fs::{self, File, OpenOptions};
-use std::io::{BufWriter, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 const SNAP_MAGIC: &[u8; 8] = b"NVRLSNAP";
-const SNAP_VERSION: u32 = 1;
+/// 2: ranges in the origin bookkeeping, refusals, lost seqs.
+const SNAP_VERSION: u32 = 2;
+/// Largest table a snapshot may declare: its preallocation (bytes).
+const MAX_TABLE_BYTES: u64 = 16 << 30;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PersistError {
     #[error("{path}: {source}")]
     Io { path: String, source: std::io::Error },
-    #[error("{path}: corrupt snapshot: {reason}")]
-    Corrupt { path: String, reason: String },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PersistError + '_ {
@@ -47,13 +50,14 @@ pub struct State {
 pub struct LoadReport {
     pub snapshot_items: usize,
     pub log_records: usize,
+    /// Which snapshot the state came from: `snapshot.bin`, `snapshot.prev.bin` or none.
+    pub snapshot: Option<String>,
     /// Problems found and skipped (each also logged).
     pub problems: Vec<String>,
 }
 
 pub struct Persistence {
     dir: PathBuf,
-    log: Option<BufWriter<File>>,
     generation: u64,
 }
 
@@ -87,20 +91,20 @@ impl<'a> Cursor<'a> {
         out.extend(self.take(n * 4)?.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
         Ok(())
     }
+    fn left(&self) -> usize {
+        self.b.len() - self.at
+    }
+}
+
+/// The generation of a `log-<g>.bin` file name.
+fn log_generation(name: &str) -> Option<u64> {
+    name.strip_prefix("log-")?.strip_suffix(".bin")?.parse().ok()
 }
 
 impl Persistence {
     pub fn open(dir: &Path) -> Result<Persistence, PersistError> {
         fs::create_dir_all(dir).map_err(io(dir))?;
-        Ok(Persistence { dir: dir.to_path_buf(), log: None, generation: 0 })
-    }
-
-    fn snap_path(&self) -> PathBuf {
-        self.dir.join("snapshot.bin")
-    }
-
-    fn log_path(&self, generation: u64) -> PathBuf {
-        self.dir.join(format!("log-{generation}.bin"))
+        Ok(Persistence { dir: dir.to_path_buf(), generation: 0 })
     }
 
     /// Serialises the state into a snapshot body.
@@ -129,18 +133,27 @@ impl Persistence {
         body
     }
 
+    /// Decodes a snapshot body; every size it declares is checked against the bytes
+    /// that are there before anything is allocated.
     fn decode_state(body: &[u8], limiter_cfg: &crate::limiter::LimiterConfig) -> Result<State, String> {
         let mut c = Cursor { b: body, at: 0 };
         let generation = c.u64()?;
-        let (o, a, cap, fifo) = (c.u64()? as usize, c.u64()? as usize, c.u64()? as usize, c.u64()? != 0);
-        if o == 0 || o > 1 << 16 || a == 0 || a > 64 || cap == 0 || cap > 1 << 28 {
+        let (o, a, cap, fifo) = (c.u64()? as usize, c.u64()? as usize, c.u64()?, c.u64()? != 0);
+        if o == 0 || o > 1 << 16 || a == 0 || a > 64 || cap == 0 {
             return Err(format!("implausible dimensions obs {o} act {a} capacity {cap}"));
         }
-        let (inserted, sampled, l_ins, l_samp, n) = (c.u64()?, c.u64()?, c.u64()?, c.u64()?, c.u64()? as usize);
+        let item_bytes = (2 * o + 2 * a + 2) as u64 * 4 + 2 + 24;
+        if cap.saturating_mul(item_bytes) > MAX_TABLE_BYTES {
+            return Err(format!("a table of {cap} items of {item_bytes} bytes is beyond the {MAX_TABLE_BYTES}-byte limit"));
+        }
+        let (inserted, sampled, l_ins, l_samp, n) = (c.u64()?, c.u64()?, c.u64()?, c.u64()?, c.u64()?);
         if n > cap {
             return Err(format!("{n} items exceed capacity {cap}"));
         }
-        let mut table = Table::new(o, a, cap, fifo);
+        if n.saturating_mul(item_bytes) > c.left() as u64 {
+            return Err(format!("{n} items declared, {} bytes left", c.left()));
+        }
+        let mut table = Table::new(o, a, cap as usize, fifo);
         let (mut ob, mut nb, mut ab, mut pb, mut rb) = (vec![], vec![], vec![], vec![], vec![]);
         for _ in 0..n {
             c.f32s(o, &mut ob)?;
@@ -154,8 +167,11 @@ impl Persistence {
         }
         table.inserted = inserted;
         table.sampled = sampled;
-        let olen = c.u64()? as usize;
-        let origins: Origins = serde_json::from_slice(c.take(olen)?).map_err(|e| format!("origin table: {e}"))?;
+        let olen = c.u64()?;
+        if olen > c.left() as u64 {
+            return Err(format!("origin table of {olen} bytes declared, {} left", c.left()));
+        }
+        let origins: Origins = serde_json::from_slice(c.take(olen as usize)?).map_err(|e| format!("origin table: {e}"))?;
         if c.at != body.len() {
             return Err(format!("{} trailing bytes", body.len() - c.at));
         }
@@ -165,17 +181,15 @@ impl Persistence {
         Ok(State { table, origins, limiter, generation })
     }
 
-    /// Starts a new log generation (flushing the old one) and returns it: the state
-    /// captured right now, stamped with it, is what the next snapshot holds.
-    pub fn rotate(&mut self) -> Result<u64, PersistError> {
-        self.flush()?;
-        self.log = None;
+    /// The next log generation: the state captured right now, stamped with it, is what
+    /// the next snapshot holds.
+    pub fn rotate(&mut self) -> u64 {
         self.generation += 1;
-        Ok(self.generation)
+        self.generation
     }
 
-    /// Writes a snapshot of `generation` atomically, then deletes the logs it covers.
-    /// Runs on its own thread; inserts meanwhile go to the new generation's log.
+    /// Writes a snapshot of `generation` atomically. The one it replaces becomes
+    /// `snapshot.prev.bin`, and only the logs older than that one are deleted.
     pub fn write_snapshot(dir: &Path, generation: u64, body: &[u8]) -> Result<(), PersistError> {
         let tmp = dir.join("snapshot.bin.tmp");
         {
@@ -190,14 +204,18 @@ impl Persistence {
             f.sync_all().map_err(io(&tmp))?;
         }
         let snap = dir.join("snapshot.bin");
+        let prev = dir.join("snapshot.prev.bin");
+        // The generation the previous snapshot started: its logs must stay.
+        let keep_from = fs::read(&snap).ok().and_then(|b| Self::check_snapshot(&b).ok().map(|body| body.get(..8).map(|g| u64::from_le_bytes(g.try_into().unwrap())).unwrap_or(0))).unwrap_or(0);
+        if snap.exists() {
+            fs::rename(&snap, &prev).map_err(io(&prev))?;
+        }
         fs::rename(&tmp, &snap).map_err(io(&snap))?;
         if let Ok(d) = File::open(dir) {
             let _ = d.sync_all();
         }
         for e in fs::read_dir(dir).into_iter().flatten().flatten() {
-            let name = e.file_name();
-            let g: Option<u64> = name.to_str().and_then(|n| n.strip_prefix("log-")?.strip_suffix(".bin")?.parse().ok());
-            if g.is_some_and(|g| g < generation) {
+            if e.file_name().to_str().and_then(log_generation).is_some_and(|g| g < keep_from.min(generation)) {
                 let _ = fs::remove_file(e.path());
             }
         }
@@ -208,64 +226,49 @@ impl Persistence {
         &self.dir
     }
 
-    /// Appends one accepted transition batch (its wire payload) to the log buffer.
-    pub fn append(&mut self, payload: &[u8]) -> Result<(), PersistError> {
-        if self.log.is_none() {
-            let p = self.log_path(self.generation);
-            let f = OpenOptions::new().create(true).append(true).open(&p).map_err(io(&p))?;
-            self.log = Some(BufWriter::with_capacity(8 << 20, f));
-        }
-        let w = self.log.as_mut().unwrap();
-        let p = self.dir.join(format!("log-{}.bin", self.generation));
-        w.write_all(&(payload.len() as u32).to_le_bytes()).map_err(io(&p))?;
-        w.write_all(&crc32fast::hash(payload).to_le_bytes()).map_err(io(&p))?;
-        w.write_all(payload).map_err(io(&p))?;
-        Ok(())
-    }
-
-    /// Hands buffered log records to the OS (they survive a process kill from here).
-    pub fn flush(&mut self) -> Result<(), PersistError> {
-        if let Some(w) = &mut self.log {
-            let p = self.dir.join(format!("log-{}.bin", self.generation));
-            w.flush().map_err(io(&p))?;
-        }
-        Ok(())
-    }
-
-    /// Loads the snapshot (if any, and sound) and returns the log payloads to replay.
-    /// `empty` builds the state to use without a snapshot.
-    pub fn load(&mut self, empty: impl FnOnce() -> State, limiter_cfg: &crate::limiter::LimiterConfig) -> (State, Vec<Vec<u8>>, LoadReport) {
+    /// Loads the newest sound snapshot (or none) and returns the log payloads to replay
+    /// on top of it. `empty` builds the state to use without a snapshot.
+    pub fn load(&mut self, empty: impl Fn() -> State, limiter_cfg: &crate::limiter::LimiterConfig) -> (State, Vec<Vec<u8>>, LoadReport) {
         let mut report = LoadReport::default();
-        let snap = self.snap_path();
-        let mut state = match fs::read(&snap) {
-            Ok(bytes) => match Self::check_snapshot(&bytes).and_then(|body| Self::decode_state(body, limiter_cfg)) {
+        let mut state = None;
+        for name in ["snapshot.bin", "snapshot.prev.bin"] {
+            let p = self.dir.join(name);
+            let Ok(bytes) = fs::read(&p) else { continue };
+            match Self::check_snapshot(&bytes).and_then(|body| Self::decode_state(body, limiter_cfg)) {
                 Ok(st) => {
                     report.snapshot_items = st.table.len();
-                    st
+                    report.snapshot = Some(name.to_string());
+                    state = Some(st);
+                    break;
                 }
                 Err(reason) => {
-                    let msg = format!("{}: corrupt snapshot ({reason}); set aside as snapshot.bin.corrupt, starting empty", snap.display());
+                    let aside = self.dir.join(format!("{name}.corrupt"));
+                    let msg = format!("{}: corrupt snapshot ({reason}); set aside as {}", p.display(), aside.display());
                     tracing::error!("{msg}");
-                    let _ = fs::rename(&snap, self.dir.join("snapshot.bin.corrupt"));
+                    let _ = fs::rename(&p, &aside);
                     report.problems.push(msg);
-                    empty()
                 }
-            },
-            Err(_) => empty(),
-        };
-        self.generation = state.generation;
-        // Replay every log at or after the snapshot's generation, in order.
-        let mut gens: Vec<u64> = fs::read_dir(&self.dir)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter_map(|e| e.file_name().to_str().and_then(|n| n.strip_prefix("log-")?.strip_suffix(".bin")?.parse().ok()))
-            .filter(|g| *g >= state.generation)
-            .collect();
+            }
+        }
+        let mut gens: Vec<u64> = fs::read_dir(&self.dir).into_iter().flatten().flatten().filter_map(|e| e.file_name().to_str().and_then(log_generation)).collect();
         gens.sort();
+        let state = match state {
+            Some(s) => s,
+            None => {
+                let s = empty();
+                if gens.first().is_some_and(|g| *g > 0) && !report.problems.is_empty() {
+                    let msg = format!("no sound snapshot, and the logs start at generation {}: what was before it is lost", gens[0]);
+                    tracing::error!("{msg}");
+                    report.problems.push(msg);
+                }
+                s
+            }
+        };
+        let mut state = state;
+        gens.retain(|g| *g >= state.generation);
         let mut payloads = vec![];
         for g in &gens {
-            let p = self.log_path(*g);
+            let p = crate::wal::log_path(&self.dir, *g);
             let mut bytes = vec![];
             if let Err(e) = File::open(&p).and_then(|mut f| f.read_to_end(&mut bytes)) {
                 let msg = format!("{}: unreadable log ({e}); skipped", p.display());
@@ -300,11 +303,10 @@ impl Persistence {
                 let _ = OpenOptions::new().write(true).open(&p).and_then(|f| f.set_len(at as u64));
             }
         }
-        // Continue appending to the newest generation found.
-        if let Some(g) = gens.last() {
-            self.generation = *g;
-            state.generation = *g;
-        }
+        // Continue in a fresh generation after everything found.
+        let next = gens.last().map(|g| g + 1).unwrap_or(state.generation).max(state.generation);
+        self.generation = next;
+        state.generation = next;
         report.log_records = payloads.len();
         (state, payloads, report)
     }
@@ -315,11 +317,14 @@ impl Persistence {
         }
         let v = u32::from_le_bytes(bytes[8..12].try_into().unwrap());
         if v != SNAP_VERSION {
-            return Err(format!("version {v}, expected {SNAP_VERSION}"));
+            return Err(format!("version {v}, this build reads {SNAP_VERSION}"));
         }
-        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap()) as usize;
+        let len = u64::from_le_bytes(bytes[12..20].try_into().unwrap());
         let crc = u32::from_le_bytes(bytes[20..24].try_into().unwrap());
-        let body = bytes.get(24..24 + len).ok_or(format!("truncated: {} of {len} body bytes", bytes.len() - 24))?;
+        if len != (bytes.len() - 24) as u64 {
+            return Err(format!("{len} body bytes declared, {} present", bytes.len() - 24));
+        }
+        let body = &bytes[24..];
         if crc32fast::hash(body) != crc {
             return Err("checksum mismatch".into());
         }

@@ -6,9 +6,11 @@
 //! - sample requests arrive on the `navrl/<run>/replay/sample` queryable; one that
 //!   cannot be answered yet waits (rate limiter, lockstep, empty table) up to
 //!   `query_wait_ms`, then is finalised with an error reply so the asker never hangs;
+//!   one that can never be answered is refused at once; at most `query_limit` wait,
+//!   and every waiting one is tried, not only the oldest;
 //! - stats go out on `navrl/<run>/stats/replay/<id>` every `stats_interval_ms` (and
 //!   whenever flow control flips): workers read `accepting` and their origin's
-//!   watermark from them;
+//!   watermark from them, and the watermark is what the log has committed to disk;
 //! - a liveliness token on `navrl/<run>/alive/replay/<id>`; workers' tokens are
 //!   watched so that a cluster's hub logs who joins and who leaves (or dies).
 
@@ -67,7 +69,8 @@ pub async fn run(
     tracing::info!("replay server {id} up: table {} x {}, run {}", cfg.table, cfg.capacity, keys.run());
 
     let mut waiting: VecDeque<(Query, SampleRequest, Instant)> = VecDeque::new();
-    let mut flush = tokio::time::interval(Duration::from_millis(cfg.flush_interval_ms.max(10)));
+    // Acknowledgements follow the log's commits.
+    let mut durable_tick = tokio::time::interval(Duration::from_millis(cfg.commit_interval_ms.clamp(5, 100)));
     let mut stats_tick = tokio::time::interval(Duration::from_millis(cfg.stats_interval_ms.max(10)));
     let mut snap_tick = tokio::time::interval(Duration::from_secs(cfg.snapshot_interval_s.max(1)));
     snap_tick.tick().await;
@@ -109,6 +112,19 @@ pub async fn run(
                         continue;
                     }
                 };
+                if let Some(why) = state.impossible(&req) {
+                    *state.rejected.entry("impossible_request").or_insert(0) += 1;
+                    if noisy(&mut warned, "impossible_request") {
+                        tracing::warn!("replay: refused a sample request: {why}");
+                    }
+                    let _ = query.reply_err(format!("impossible sample request: {why}")).await;
+                    continue;
+                }
+                if waiting.len() >= cfg.query_limit {
+                    *state.rejected.entry("queries_full").or_insert(0) += 1;
+                    let _ = query.reply_err(format!("{} sample requests already waiting", waiting.len())).await;
+                    continue;
+                }
                 waiting.push_back((query, req, Instant::now()));
                 serve_waiting(&mut state, &mut waiting).await;
             }
@@ -121,11 +137,18 @@ pub async fn run(
                     tracing::warn!("replay: worker {worker} left (liveliness token gone)");
                 }
             }
-            _ = flush.tick() => state.flush(),
+            _ = durable_tick.tick() => state.refresh_durable(),
             _ = stats_tick.tick() => {
+                state.tick(now_ms());
+                state.refresh_durable();
                 // Finalise queries that waited too long: the asker gets an answer, not a hang.
-                while waiting.front().is_some_and(|(_, _, t)| t.elapsed() > wait) {
-                    let (q, req, _) = waiting.pop_front().unwrap();
+                let mut k = 0;
+                while k < waiting.len() {
+                    if waiting[k].2.elapsed() <= wait {
+                        k += 1;
+                        continue;
+                    }
+                    let (q, req, _) = waiting.remove(k).unwrap();
                     let _ = q.reply_err(format!("no batch of {} within {} ms (table {}, limiter holding)", req.batch, wait.as_millis(), state.table.len())).await;
                 }
                 let st = state.stats();
@@ -135,6 +158,9 @@ pub async fn run(
             _ = snap_tick.tick() => {
                 if snap_job.as_ref().is_some_and(|j| !j.is_finished()) {
                     continue;
+                }
+                if let Some(j) = snap_job.take() {
+                    snapshot_result(&mut state, j.await);
                 }
                 if let Some((g, body)) = state.snapshot_body() {
                     let dir = state.persist.as_ref().unwrap().dir().to_path_buf();
@@ -151,23 +177,44 @@ pub async fn run(
 
     // Clean stop: nothing accepted may be lost.
     if let Some(j) = snap_job.take() {
-        let _ = j.await;
+        snapshot_result(&mut state, j.await);
     }
     for (q, _, _) in waiting.drain(..) {
         let _ = q.reply_err("replay server shutting down").await;
     }
-    state.flush();
+    if let Err(e) = state.sync() {
+        tracing::error!("replay: the log could not commit its last records: {e}; they are not acknowledged");
+    }
     if let Some((g, body)) = state.snapshot_body() {
         let dir = state.persist.as_ref().unwrap().dir().to_path_buf();
-        match tokio::task::spawn_blocking(move || Persistence::write_snapshot(&dir, g, &body)).await {
-            Ok(Ok(())) => tracing::info!("replay: final snapshot written ({} items)", state.table.len()),
-            Ok(Err(e)) => tracing::error!("replay: final snapshot failed: {e} (the log still holds everything)"),
-            Err(e) => tracing::error!("replay: final snapshot task failed: {e}"),
+        let r = tokio::task::spawn_blocking(move || Persistence::write_snapshot(&dir, g, &body)).await;
+        if snapshot_result(&mut state, r) {
+            tracing::info!("replay: final snapshot written ({} items)", state.table.len());
         }
     }
+    let _ = state.sync();
     let st = state.stats();
     publish_stats(&stats_pub, &st, &stats_tx).await;
     Ok(st)
+}
+
+fn now_ms() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0)
+}
+
+/// Counts and logs a failed snapshot; true when it was written.
+fn snapshot_result(state: &mut ReplayState, r: Result<Result<(), crate::persist::PersistError>, tokio::task::JoinError>) -> bool {
+    match r {
+        Ok(Ok(())) => true,
+        Ok(Err(e)) => {
+            state.snapshot_failed(&e.to_string());
+            false
+        }
+        Err(e) => {
+            state.snapshot_failed(&format!("the snapshot task failed: {e}"));
+            false
+        }
+    }
 }
 
 async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, st: &ReplayStats, tx: &Option<watch::Sender<ReplayStats>>) {
@@ -179,11 +226,16 @@ async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, st: &ReplayStats, tx: &
     }
 }
 
-/// Answers waiting queries in arrival order while the state allows.
+/// Answers every waiting query the state allows, oldest first: one that cannot be
+/// answered yet does not hold back the others.
 async fn serve_waiting(state: &mut ReplayState, waiting: &mut VecDeque<(Query, SampleRequest, Instant)>) {
-    while let Some((_, req, _)) = waiting.front() {
-        let Some(batch) = state.try_sample(req) else { break };
-        let (q, _, _) = waiting.pop_front().unwrap();
+    let mut k = 0;
+    while k < waiting.len() {
+        let Some(batch) = state.try_sample(&waiting[k].1) else {
+            k += 1;
+            continue;
+        };
+        let (q, _, _) = waiting.remove(k).unwrap();
         let ke = q.key_expr().clone();
         if let Err(e) = q.reply(ke, encode(&batch)).await {
             tracing::debug!("replay: reply failed: {e}");

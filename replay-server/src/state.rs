@@ -1,12 +1,15 @@
 //! The replay server's state machine, without networking: offered payloads become
 //! table items exactly once (by origin), the rate limiter holds inserts or samples
-//! back (never drops them), and every accepted batch goes to the append log.
+//! back (never drops them), and every accepted batch goes to the write-ahead log.
+//! What an origin sees acknowledged is what the log holds on disk: a watermark is
+//! published only once the records up to it are committed ([`crate::wal`]).
 
 use crate::dedup::{Admit, Limits, Origins};
 use crate::limiter::{LimiterConfig, RateLimiter};
 use crate::persist::{LoadReport, Persistence, State};
+use crate::wal::{Wal, WalConfig};
 use crate::table::Table;
-use navrl_proto::{decode, decode_unvalidated, Dims, Message, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
+use navrl_proto::{decode_unvalidated, Dims, Message, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -23,8 +26,12 @@ pub struct ReplayConfig {
     pub limiter: LimiterConfig,
     /// Where snapshots and the append log live; none keeps everything in memory.
     pub data_dir: Option<PathBuf>,
-    /// Log buffer flush interval (ms): the most a SIGKILL can lose.
-    pub flush_interval_ms: u64,
+    /// Sync the log to disk before acknowledging (false: the page cache is trusted,
+    /// so a machine crash can lose acknowledged data; a process crash cannot).
+    pub fsync: bool,
+    /// Group commit: a commit once this many records wait, or this long after the first.
+    pub commit_records: usize,
+    pub commit_interval_ms: u64,
     /// Seconds between snapshots.
     pub snapshot_interval_s: u64,
     /// Most transitions held back by the limiter before new ones are refused.
@@ -41,6 +48,14 @@ pub struct ReplayConfig {
     pub dedup_window: u64,
     /// Most out-of-order ranges tracked per origin.
     pub dedup_max_ranges: usize,
+    /// An origin with nothing missing and silent this long (s) leaves the stats and is
+    /// kept as a compact watermark.
+    pub origin_idle_s: u64,
+    /// Most retired origins remembered; beyond it the oldest are forgotten, and any
+    /// origin from a worker start before theirs is refused.
+    pub retired_limit: usize,
+    /// Sample queries waiting at most; beyond it new ones are refused at once.
+    pub query_limit: usize,
 }
 
 impl Default for ReplayConfig {
@@ -50,7 +65,9 @@ impl Default for ReplayConfig {
             table: "uniform".into(),
             limiter: LimiterConfig::default(),
             data_dir: None,
-            flush_interval_ms: 1000,
+            fsync: true,
+            commit_records: 256,
+            commit_interval_ms: 20,
             snapshot_interval_s: 60,
             pending_limit: 400_000,
             stats_interval_ms: 500,
@@ -58,6 +75,9 @@ impl Default for ReplayConfig {
             lockstep: false,
             dedup_window: Limits::default().window,
             dedup_max_ranges: Limits::default().max_ranges,
+            origin_idle_s: 600,
+            retired_limit: 65_536,
+            query_limit: 256,
         }
     }
 }
@@ -74,7 +94,39 @@ impl ReplayConfig {
     pub fn limits(&self) -> Limits {
         Limits { window: self.dedup_window, max_ranges: self.dedup_max_ranges }
     }
+
+    pub fn wal(&self) -> WalConfig {
+        WalConfig { fsync: self.fsync, commit_interval: std::time::Duration::from_millis(self.commit_interval_ms.max(1)), commit_records: self.commit_records.max(1) }
+    }
 }
+
+/// What an origin has on disk: the acknowledgement its worker sees.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Acked {
+    pub next: u64,
+    pub refused: u64,
+    pub lost: u64,
+}
+
+impl Acked {
+    fn of(s: &crate::dedup::Stream) -> Acked {
+        Acked { next: s.next, refused: s.refused, lost: s.lost }
+    }
+}
+
+/// Where a payload comes from.
+#[derive(Clone, Copy)]
+enum Source<'a> {
+    /// The network, on this worker's key: checked against it, logged, may be held back.
+    Key(&'a str),
+    /// A trusted caller in this process: logged, may be held back.
+    Local,
+    /// The log, at start: neither logged again nor held back.
+    Replay,
+}
+
+/// Largest stats message the server builds (the wire limit is 1 MiB).
+const STATS_BUDGET: usize = 900 << 10;
 
 /// What became of an offered payload.
 #[derive(Clone, Debug, PartialEq)]
@@ -110,16 +162,25 @@ pub struct ReplayState {
     pub origins: Origins,
     pub limiter: RateLimiter,
     pub persist: Option<Persistence>,
-    /// Decoded batches waiting for the limiter (or a lockstep commit), with payloads.
-    pending: VecDeque<(TransitionBatch, Vec<u8>)>,
+    wal: Option<Wal>,
+    /// Origins whose newest log record is not committed yet: (record, origin, state).
+    unsynced: VecDeque<(u64, (String, u64), Acked)>,
+    /// What the disk holds, per origin (with persistence).
+    acked: BTreeMap<(String, u64), Acked>,
+    /// Decoded batches waiting for the limiter (or a lockstep commit), with payloads
+    /// and their log record.
+    pending: VecDeque<(TransitionBatch, Vec<u8>, u64)>,
     pending_items: usize,
     pub rejected: BTreeMap<&'static str, u64>,
     pub batches_served: u64,
+    pub snapshot_failures: u64,
+    /// Wall-clock milliseconds, as the service last set them (origin activity).
+    now_ms: u64,
     rng: Pcg64Mcg,
 }
 
 impl ReplayState {
-    /// Builds the state, reloading snapshot and log from `data_dir` if present.
+    /// Builds the state, reloading snapshots and logs from `data_dir` if present.
     pub fn open(cfg: ReplayConfig, dims: Dims, seed: u64) -> Result<(ReplayState, LoadReport), String> {
         let kind = cfg.table_kind()?;
         let fifo = kind == TableKind::Fifo;
@@ -141,28 +202,36 @@ impl ReplayState {
                 cfg.table, dims.obs_dim, dims.act_dim
             ));
         }
+        let now_ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0);
         let mut s = ReplayState {
             kind,
             table: state.table,
             origins: state.origins,
             limiter: state.limiter,
             persist: None,
+            wal: None,
+            unsynced: VecDeque::new(),
+            acked: BTreeMap::new(),
             pending: VecDeque::new(),
             pending_items: 0,
             rejected: BTreeMap::new(),
             batches_served: 0,
+            snapshot_failures: 0,
+            now_ms,
             rng: Pcg64Mcg::seed_from_u64(seed),
             dims,
             cfg,
         };
-        // Replay the log without re-logging it, and without holding it back.
+        // Replay the logs through the same checks, without re-logging or holding back.
         for payload in replay {
-            match decode::<TransitionBatch>(&payload, &dims) {
-                Ok(b) => {
-                    s.store(&b);
-                }
-                Err(e) => report.problems.push(format!("log record refused: {e}")),
+            if let Err(e) = s.admit_payload(Source::Replay, &payload) {
+                report.problems.push(format!("log record refused: {e}"));
             }
+        }
+        // Everything restored is on disk.
+        s.acked = s.origins.streams.iter().map(|(k, st)| (k.clone(), Acked::of(st))).collect();
+        if let Some(p) = &persist {
+            s.wal = Some(Wal::open(p.dir(), p.generation(), s.cfg.wal()).map_err(|e| format!("starting the log writer: {e}"))?);
         }
         s.persist = persist;
         Ok((s, report))
@@ -172,47 +241,88 @@ impl ReplayState {
         *self.rejected.entry(e.reason()).or_insert(0) += 1;
     }
 
-    /// Offers a transition payload that arrived on the key of worker `from` (None:
-    /// trusted, e.g. the log). A batch whose `worker` is not `from` is refused
-    /// unattributed; a well-framed batch with invalid content is refused and charged
-    /// to its origin, so the worker learns which seqs were refused and why.
-    pub fn offer(&mut self, from: Option<&str>, payload: &[u8]) -> Offer {
-        let b = match decode_unvalidated::<TransitionBatch>(payload) {
-            Ok(b) => b,
-            Err(e) => {
-                self.reject(&e);
-                return Offer::Rejected(e);
-            }
-        };
-        if let Some(k) = from.filter(|k| *k != b.worker) {
-            let e = ProtoError::Invalid { field: "worker", reason: format!("`{}` does not match the key expression's worker `{k}`", b.worker.chars().take(64).collect::<String>()) };
-            *self.rejected.entry("origin_mismatch").or_insert(0) += 1;
-            return Offer::Rejected(e);
+    /// Sets the clock origins are stamped with; retires idle origins.
+    pub fn tick(&mut self, now_ms: u64) {
+        self.now_ms = now_ms;
+        let idle = self.cfg.origin_idle_s.saturating_mul(1000);
+        let pending: std::collections::BTreeSet<(String, u64)> = self.pending.iter().map(|(b, _, _)| (b.worker.clone(), b.epoch)).collect();
+        let waiting: std::collections::BTreeSet<(String, u64)> = self.unsynced.iter().map(|(_, o, _)| o.clone()).collect();
+        let durable = |k: &(String, u64), st: &crate::dedup::Stream, acked: &BTreeMap<(String, u64), Acked>| acked.get(k).is_some_and(|a| a.next == st.next);
+        let done: Vec<(String, u64)> = self
+            .origins
+            .streams
+            .iter()
+            .filter(|(k, st)| st.ahead.is_empty() && now_ms.saturating_sub(st.last_ms) > idle && !pending.contains(*k) && !waiting.contains(*k) && (self.wal.is_none() || durable(k, st, &self.acked)))
+            .map(|(k, _)| k.clone())
+            .collect();
+        for k in done {
+            self.origins.retire(&k, self.cfg.retired_limit);
+            self.acked.remove(&k);
         }
+    }
+
+    /// Decodes and checks a payload, then stores it, holds it back or refuses it.
+    fn admit_payload(&mut self, src: Source, payload: &[u8]) -> Result<Offer, ProtoError> {
+        let b = decode_unvalidated::<TransitionBatch>(payload)?;
+        if let Source::Key(k) = src {
+            if k != b.worker {
+                *self.rejected.entry("origin_mismatch").or_insert(0) += 1;
+                return Err(ProtoError::Invalid { field: "worker", reason: format!("`{}` does not match the key expression's worker `{k}`", b.worker.chars().take(64).collect::<String>()) });
+            }
+        }
+        if let Err(reason) = self.origins.check_live(&b.worker, b.epoch) {
+            *self.rejected.entry("retired_origin").or_insert(0) += 1;
+            return Err(ProtoError::Invalid { field: "epoch", reason });
+        }
+        let logged = !matches!(src, Source::Replay);
         if let Err(e) = b.validate(&self.dims) {
             self.reject(&e);
             if b.origin_is_sound() {
+                // Logged as it came: replayed after a restart, it is refused the same way.
+                let lsn = self.log_if(logged, payload);
                 self.refuse(&b, &e.to_string());
+                self.note(&b.worker, b.epoch, lsn);
             }
-            return Offer::Rejected(e);
+            return Err(e);
         }
         let n = b.len();
-        let must_wait = self.cfg.lockstep || !self.pending.is_empty() || !self.insert_allowed(n);
+        // Replayed records are never held back: they were accepted once already.
+        let must_wait = logged && (self.cfg.lockstep || !self.pending.is_empty() || !self.insert_allowed(n));
         if must_wait {
             if self.pending_items + n > self.cfg.pending_limit {
-                let e = ProtoError::Invalid { field: "transitions", reason: format!("server overloaded: {} transitions already held back", self.pending_items) };
                 *self.rejected.entry("overloaded").or_insert(0) += 1;
-                return Offer::Rejected(e);
+                return Err(ProtoError::Invalid { field: "transitions", reason: format!("server overloaded: {} transitions already held back", self.pending_items) });
             }
             // In the server's custody from here: logged now, stored when allowed.
-            self.log(payload);
+            let lsn = self.log_if(true, payload).unwrap_or(0);
             self.pending_items += n;
-            self.pending.push_back((b, payload.to_vec()));
-            return Offer::Pending;
+            self.pending.push_back((b, payload.to_vec(), lsn));
+            return Ok(Offer::Pending);
         }
-        self.log(payload);
+        let lsn = self.log_if(logged, payload);
         let (new, duplicates) = self.store(&b);
-        Offer::Stored { new, duplicates }
+        self.note(&b.worker, b.epoch, lsn);
+        Ok(Offer::Stored { new, duplicates })
+    }
+
+    /// Offers a transition payload that arrived on the key of worker `from` (None: a
+    /// trusted caller). A batch whose `worker` is not `from` is refused unattributed; a
+    /// well-framed batch with invalid content is refused and charged to its origin, so
+    /// the worker learns which seqs were refused and why.
+    pub fn offer(&mut self, from: Option<&str>, payload: &[u8]) -> Offer {
+        let src = match from {
+            Some(k) => Source::Key(k),
+            None => Source::Local,
+        };
+        match self.admit_payload(src, payload) {
+            Ok(o) => o,
+            Err(e) => {
+                if matches!(e, ProtoError::TooLarge { .. } | ProtoError::TooShort(_) | ProtoError::BadMagic(_) | ProtoError::Version { .. } | ProtoError::UnknownKind(_) | ProtoError::WrongKind { .. } | ProtoError::Body { .. } | ProtoError::Trailing { .. }) {
+                    self.reject(&e);
+                }
+                Offer::Rejected(e)
+            }
+        }
     }
 
     fn insert_allowed(&self, n: usize) -> bool {
@@ -222,21 +332,49 @@ impl ReplayState {
         }
     }
 
-    /// Charges a refused batch to its origin (and logs the refusal, so that a restart
-    /// does not reopen the seqs the worker has since dropped).
+    /// Charges a refused batch to its origin.
     fn refuse(&mut self, b: &TransitionBatch, reason: &str) {
         let lim = self.cfg.limits();
         self.origins.raise_floor(&b.worker, b.epoch, b.floor);
         self.origins.refuse(&b.worker, b.epoch, &b.seq, reason, &lim);
+        self.origins.touch(&b.worker, b.epoch, self.now_ms);
     }
 
-    fn log(&mut self, payload: &[u8]) {
-        if let Some(p) = &mut self.persist {
-            if let Err(e) = p.append(payload) {
-                tracing::error!("replay log: {e}; continuing in memory");
-                *self.rejected.entry("log_write_failed").or_insert(0) += 1;
+    /// Appends to the log when `yes` and there is one; the record's number.
+    fn log_if(&mut self, yes: bool, payload: &[u8]) -> Option<u64> {
+        if !yes {
+            return None;
+        }
+        self.wal.as_mut().map(|w| w.append(payload))
+    }
+
+    /// Remembers that the origin's state is acknowledged once record `lsn` is durable.
+    fn note(&mut self, worker: &str, epoch: u64, lsn: Option<u64>) {
+        let key = (worker.to_string(), epoch);
+        let Some(st) = self.origins.streams.get(&key) else { return };
+        let a = Acked::of(st);
+        match (lsn, self.wal.is_some()) {
+            (Some(l), true) => self.unsynced.push_back((l, key, a)),
+            _ => {
+                self.acked.insert(key, a);
             }
         }
+    }
+
+    /// Moves what the log has committed into the acknowledgements.
+    pub fn refresh_durable(&mut self) {
+        let Some(w) = &self.wal else { return };
+        let durable = w.durable();
+        while self.unsynced.front().is_some_and(|(l, _, _)| *l <= durable) {
+            let (_, k, a) = self.unsynced.pop_front().unwrap();
+            let e = self.acked.entry(k).or_default();
+            *e = Acked { next: e.next.max(a.next), refused: e.refused.max(a.refused), lost: e.lost.max(a.lost) };
+        }
+    }
+
+    /// Why the log cannot write, while it cannot.
+    pub fn durability_error(&self) -> Option<String> {
+        self.wal.as_ref().and_then(|w| w.error())
     }
 
     /// Stores the new transitions of a batch; returns (new, duplicates).
@@ -254,6 +392,7 @@ impl ReplayState {
                 Admit::Deferred => *self.rejected.entry("deferred").or_insert(0) += 1,
             }
         }
+        self.origins.touch(&b.worker, b.epoch, self.now_ms);
         self.limiter.inserted(new as u64);
         (new, dup)
     }
@@ -264,13 +403,14 @@ impl ReplayState {
             return 0;
         }
         let mut moved = 0;
-        while let Some((b, _)) = self.pending.front() {
+        while let Some((b, _, _)) = self.pending.front() {
             if !self.insert_allowed(b.len()) {
                 break;
             }
-            let (b, _) = self.pending.pop_front().unwrap();
+            let (b, _, lsn) = self.pending.pop_front().unwrap();
             self.pending_items -= b.len();
             moved += self.store(&b).0;
+            self.note(&b.worker, b.epoch, Some(lsn));
         }
         moved
     }
@@ -278,21 +418,38 @@ impl ReplayState {
     /// Lockstep: commits every staged batch in canonical order (policy version,
     /// worker, epoch, first seq), so the table's order never depends on arrival order.
     pub fn commit_staged(&mut self) {
-        let mut staged: Vec<(TransitionBatch, Vec<u8>)> = self.pending.drain(..).collect();
+        let mut staged: Vec<(TransitionBatch, Vec<u8>, u64)> = self.pending.drain(..).collect();
         self.pending_items = 0;
-        staged.sort_by(|(a, _), (b, _)| {
+        staged.sort_by(|(a, _, _), (b, _, _)| {
             let ka = (a.policy_version.first().copied(), &a.worker, a.epoch, a.seq.first().copied());
             let kb = (b.policy_version.first().copied(), &b.worker, b.epoch, b.seq.first().copied());
             ka.cmp(&kb)
         });
-        for (b, _) in staged {
+        for (b, _, lsn) in staged {
             self.store(&b);
+            self.note(&b.worker, b.epoch, Some(lsn));
         }
     }
 
     /// Transitions inserted so far plus those staged (lockstep accounting).
     pub fn inserted_with_staged(&self) -> u64 {
         self.table.inserted + self.pending_items as u64
+    }
+
+    /// Why a request can never be answered (the wrong table, or more inserts than
+    /// could arrive while it waits), or None.
+    pub fn impossible(&self, req: &SampleRequest) -> Option<String> {
+        if req.table != self.kind {
+            return Some(format!("this server holds a {:?} table, the request asks for {:?}", self.kind, req.table));
+        }
+        let reachable = self.inserted_with_staged().saturating_add((self.cfg.pending_limit + self.cfg.capacity) as u64 * 64);
+        if req.wait_for_inserted > reachable {
+            return Some(format!("wait_for_inserted {} is beyond anything this server will insert soon ({} so far)", req.wait_for_inserted, self.inserted_with_staged()));
+        }
+        if req.table == TableKind::Fifo && req.batch as usize > self.cfg.capacity {
+            return Some(format!("a FIFO batch of {} exceeds the table's capacity {}", req.batch, self.cfg.capacity));
+        }
+        None
     }
 
     /// Answers a sample request now if possible.
@@ -342,12 +499,28 @@ impl ReplayState {
         self.pending_items
     }
 
-    /// Whether workers may keep sending (the limiter is not holding anything back).
+    /// Whether workers may keep sending: the limiter holds nothing back and the log
+    /// can write.
     pub fn accepting(&self) -> bool {
-        self.pending.is_empty() || self.cfg.lockstep
+        (self.pending.is_empty() || self.cfg.lockstep) && self.durability_error().is_none()
     }
 
     pub fn stats(&self) -> ReplayStats {
+        // Most recently active first, within the size budget: every origin still
+        // producing is there, whatever the number of worker starts.
+        let mut live: Vec<(&(String, u64), &crate::dedup::Stream)> = self.origins.streams.iter().collect();
+        live.sort_by_key(|(_, s)| std::cmp::Reverse(s.last_ms));
+        let mut origins = vec![];
+        let mut size = 0usize;
+        for ((w, e), s) in live {
+            let a = if self.wal.is_some() { self.acked.get(&(w.clone(), *e)).copied().unwrap_or_default() } else { Acked::of(s) };
+            let o = OriginStats { worker: w.clone(), epoch: *e, watermark: a.next, inserted: s.inserted, duplicates: s.duplicates, gaps: s.gaps(), refused: a.refused, lost: a.lost, refusals: s.refusals.iter().cloned().collect() };
+            size += 80 + w.len() + o.refusals.iter().map(|r| 32 + r.reason.len()).sum::<usize>();
+            if size > STATS_BUDGET {
+                break;
+            }
+            origins.push(o);
+        }
         ReplayStats {
             size: self.table.len() as u64,
             capacity: self.table.capacity as u64,
@@ -360,41 +533,50 @@ impl ReplayState {
             rejected: self.rejected.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
             pending: self.pending_items as u64,
             accepting: self.accepting(),
-            origins: self
-                .origins
-                .streams
-                .iter()
-                .map(|((w, e), s)| OriginStats { worker: w.clone(), epoch: *e, watermark: s.next, inserted: s.inserted, duplicates: s.duplicates, gaps: s.gaps(), refused: s.refused, lost: s.lost, refusals: s.refusals.iter().cloned().collect() })
-                .collect(),
+            origins,
+            durability_error: self.durability_error().unwrap_or_default(),
+            snapshot_failures: self.snapshot_failures,
+            retired_origins: self.origins.retired.len() as u64,
         }
     }
 
     /// The snapshot body of the current state, stamped with a new log generation.
     pub fn snapshot_body(&mut self) -> Option<(u64, Vec<u8>)> {
         let p = self.persist.as_mut()?;
-        let generation = match p.rotate() {
-            Ok(g) => g,
-            Err(e) => {
-                tracing::error!("replay snapshot: {e}");
-                return None;
-            }
-        };
-        // Staged/pending batches are not in the table yet: keep them in the new log.
-        let pending: Vec<Vec<u8>> = self.pending.iter().map(|(_, p)| p.clone()).collect();
+        let generation = p.rotate();
+        if let Err(e) = self.wal.as_ref().map(|w| w.rotate(generation)).unwrap_or(Ok(())) {
+            self.snapshot_failures += 1;
+            tracing::error!("replay snapshot: the log cannot start generation {generation}: {e} ({} snapshot failures)", self.snapshot_failures);
+            return None;
+        }
+        // Held-back batches are not in the table yet: keep them in the new log.
+        let pending: Vec<Vec<u8>> = self.pending.iter().map(|(_, p, _)| p.clone()).collect();
         let st = State { table: self.table.clone(), origins: self.origins.clone(), limiter: self.limiter.clone(), generation };
         let body = Persistence::encode_state(&st);
-        for payload in pending {
-            self.log(&payload);
+        for (k, payload) in pending.into_iter().enumerate() {
+            if let Some(lsn) = self.log_if(true, &payload) {
+                self.pending[k].2 = lsn;
+            }
         }
         Some((generation, body))
     }
 
-    pub fn flush(&mut self) {
-        if let Some(p) = &mut self.persist {
-            if let Err(e) = p.flush() {
-                tracing::error!("replay log flush: {e}");
+    /// Commits everything handed to the log (at a clean stop).
+    pub fn sync(&mut self) -> Result<(), String> {
+        match &self.wal {
+            Some(w) => {
+                let r = w.sync();
+                self.refresh_durable();
+                r
             }
+            None => Ok(()),
         }
+    }
+
+    /// Counts a failed snapshot write.
+    pub fn snapshot_failed(&mut self, e: &str) {
+        self.snapshot_failures += 1;
+        tracing::error!("replay snapshot failed: {e} ({} so far); the logs it would have covered are kept", self.snapshot_failures);
     }
 }
 
@@ -430,7 +612,7 @@ mod tests {
     }
 
     fn cfg(dir: Option<PathBuf>) -> ReplayConfig {
-        ReplayConfig { capacity: 1000, data_dir: dir, limiter: LimiterConfig { samples_per_insert: 2.0, min_size: 10, error_buffer: 20.0 }, ..Default::default() }
+        ReplayConfig { capacity: 1000, data_dir: dir, limiter: LimiterConfig { samples_per_insert: 2.0, min_size: 10, error_buffer: 20.0 }, commit_interval_ms: 1, ..Default::default() }
     }
 
     #[test]
@@ -507,36 +689,85 @@ mod tests {
     #[test]
     fn survives_restart_and_skips_corruption() {
         let dir = tempfile::tempdir().unwrap();
-        let c = cfg(Some(dir.path().to_path_buf()));
-        {
+        // No rate limit here: everything offered is in the table at once.
+        let c = ReplayConfig { limiter: LimiterConfig { samples_per_insert: 1.0, min_size: 1, error_buffer: 1e9 }, ..cfg(Some(dir.path().to_path_buf())) };
+        let items = |s: &ReplayState| (0..s.table.len()).map(|i| format!("{:?}", s.table.item(i))).collect::<Vec<_>>();
+        let before = {
             let (mut s, _) = ReplayState::open(c.clone(), D, 1).unwrap();
             s.offer(None, &encode(&batch("a", 0, 0..20)));
             let (g, body) = s.snapshot_body().unwrap();
             Persistence::write_snapshot(dir.path(), g, &body).unwrap();
             s.offer(None, &encode(&batch("a", 0, 20..30)));
             s.offer(None, &encode(&batch("b", 1, 0..5)));
-            s.flush();
-        }
+            s.sync().unwrap();
+            items(&s)
+        };
         let (s, report) = ReplayState::open(c.clone(), D, 1).unwrap();
-        assert_eq!(s.table.len(), 35, "{report:?}");
+        assert_eq!(items(&s), before, "{report:?}");
         assert_eq!((report.snapshot_items, report.log_records), (20, 2));
         assert!(report.problems.is_empty());
-        // Corrupt the log's last record: it is reported and skipped, the rest loads.
-        let log = std::fs::read_dir(dir.path()).unwrap().flatten().find(|e| e.file_name().to_string_lossy().starts_with("log-")).unwrap().path();
-        let mut bytes = std::fs::read(&log).unwrap();
-        let last = bytes.len() - 3;
-        bytes[last] ^= 0xff;
-        std::fs::write(&log, &bytes).unwrap();
-        let (s, report) = ReplayState::open(c.clone(), D, 1).unwrap();
-        assert_eq!(s.table.len(), 30);
-        assert_eq!(report.problems.len(), 1, "{report:?}");
-        // A corrupt snapshot is set aside, never loaded.
+        drop(s);
+        // A corrupt snapshot: set aside, and the logs it covered (still there until a
+        // second snapshot covers them) rebuild the same table.
         let snap = dir.path().join("snapshot.bin");
         let mut bytes = std::fs::read(&snap).unwrap();
         bytes[40] ^= 0x55;
         std::fs::write(&snap, &bytes).unwrap();
-        let (_, report) = ReplayState::open(c, D, 1).unwrap();
+        let (s, report) = ReplayState::open(c.clone(), D, 1).unwrap();
         assert!(report.problems.iter().any(|p| p.contains("corrupt snapshot")), "{report:?}");
         assert!(dir.path().join("snapshot.bin.corrupt").exists());
+        assert_eq!(items(&s), before, "recovered from the logs");
+        assert_eq!(s.stats().origins.iter().map(|o| o.watermark).sum::<u64>(), 35);
+        drop(s);
+        // Corrupt the newest log's last record: it is reported and skipped, the rest loads.
+        let mut logs: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().map(|e| e.path()).filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("log-") && p.extension().unwrap() == "bin").collect();
+        logs.sort_by_key(|p| std::fs::metadata(p).unwrap().len());
+        let log = logs.iter().find(|p| std::fs::read(p).unwrap().len() > 100).unwrap().clone();
+        let mut bytes = std::fs::read(&log).unwrap();
+        let last = bytes.len() - 3;
+        bytes[last] ^= 0xff;
+        std::fs::write(&log, &bytes).unwrap();
+        let (s, report) = ReplayState::open(c, D, 1).unwrap();
+        assert!(s.table.len() < 35 && s.table.len() >= 20, "{}", s.table.len());
+        assert_eq!(report.problems.len(), 1, "{report:?}");
+    }
+
+    #[test]
+    fn acknowledges_only_what_the_log_committed() {
+        let dir = tempfile::tempdir().unwrap();
+        let c = ReplayConfig { commit_interval_ms: 60_000, commit_records: 1_000_000, ..cfg(Some(dir.path().to_path_buf())) };
+        let (mut s, _) = ReplayState::open(c, D, 1).unwrap();
+        s.offer(Some("a"), &encode(&batch("a", 0, 0..8)));
+        s.refresh_durable();
+        assert_eq!(s.stats().origins[0].watermark, 0, "stored, not yet on disk");
+        assert_eq!(s.table.len(), 8);
+        s.sync().unwrap();
+        assert_eq!(s.stats().origins[0].watermark, 8);
+        // Without a data directory there is nothing to wait for.
+        let (mut m, _) = ReplayState::open(cfg(None), D, 1).unwrap();
+        m.offer(Some("a"), &encode(&batch("a", 0, 0..8)));
+        assert_eq!(m.stats().origins[0].watermark, 8);
+    }
+
+    #[test]
+    fn stats_stay_small_whatever_the_number_of_origins() {
+        let unlimited = LimiterConfig { samples_per_insert: 1.0, min_size: 1, error_buffer: 1e12 };
+        let (mut s, _) = ReplayState::open(ReplayConfig { origin_idle_s: 1, retired_limit: 50_000, limiter: unlimited, capacity: 1000, ..cfg(None) }, D, 1).unwrap();
+        for e in 0..100_000u64 {
+            if e % 1000 == 0 {
+                s.tick(e);
+            }
+            s.offer(Some("w"), &encode(&batch("w", e + 1, 0..1)));
+        }
+        let st = s.stats();
+        assert!(navrl_proto::encode(&navrl_proto::Stats::Replay(st.clone())).len() < 1 << 20, "stats within the 1 MiB limit");
+        assert!(st.origins.iter().any(|o| o.epoch == 100_000), "the newest origins are listed");
+        assert!(st.origins.iter().all(|o| o.epoch > 98_000), "only the recently active ones");
+        // Idle origins retire; beyond the limit the oldest are forgotten.
+        s.tick(200_000);
+        let st = s.stats();
+        assert!(st.origins.is_empty() && st.retired_origins <= 50_000 && st.retired_origins >= 45_000, "{}", st.retired_origins);
+        assert!(matches!(s.offer(Some("w"), &encode(&batch("w", 10, 1..2))), Offer::Rejected(_)), "a forgotten origin is refused");
+        assert_eq!(s.offer(Some("w"), &encode(&batch("w", 99_999, 0..2))), Offer::Stored { new: 1, duplicates: 1 }, "a retired one comes back");
     }
 }

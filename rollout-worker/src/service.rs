@@ -45,11 +45,14 @@ pub struct WorkerConfig {
     pub lockstep_steps: u64,
     /// Stop after this many environment steps (0: run until told to stop).
     pub max_env_steps: u64,
+    /// The replay server whose stats (acknowledgements, flow control) this worker
+    /// takes, while its liveliness token is up; other publishers are ignored.
+    pub replay_id: String,
 }
 
 impl Default for WorkerConfig {
     fn default() -> Self {
-        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0 }
+        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0, replay_id: "replay-0".into() }
     }
 }
 
@@ -133,6 +136,7 @@ pub async fn run(
     epoch: u64,
     seed: u64,
     stream: (u64, u64),
+    trust: navrl_proto::Trust,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<WorkerSummary> {
     navrl_proto::messages::check_id("worker id", &id).map_err(anyhow::Error::msg)?;
@@ -144,8 +148,9 @@ pub async fn run(
     // Ring handlers never push back on Zenoh: only the newest weights and replay stats
     // matter, and a blocked reader here must not stall the links (see docs/architecture.md).
     let weights_sub = session.declare_subscriber(keys.weights()).with(RingChannel::new(2)).await.map_err(z)?;
-    let replay_stats = session.declare_subscriber(format!("navrl/{}/stats/replay/*", keys.run())).with(RingChannel::new(4)).await.map_err(z)?;
-    let replay_alive = session.liveliness().declare_subscriber(keys.alive_role("replay")).history(true).with(FifoChannel::new(64)).await.map_err(z)?;
+    // Only the configured replay server's stats and token count.
+    let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
+    let replay_alive = session.liveliness().declare_subscriber(keys.alive("replay", &cfg.replay_id)).history(true).with(FifoChannel::new(64)).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("worker", &id)).await.map_err(z)?;
 
     let ctl = Arc::new(Control::default());
@@ -161,10 +166,12 @@ pub async fn run(
     // Late joiner: ask the learner for its latest weights right away.
     let mut current_version = 0u64;
     let mut newest_seen = 0u64;
+    let mut weights_refused = 0u64;
+    let mut implausible_stats = 0u64;
     if let Ok(replies) = session.get(keys.weights()).timeout(Duration::from_secs(2)).await {
         while let Ok(r) = replies.recv_async().await {
             if let Ok(s) = r.result() {
-                adopt(&s.payload().to_bytes(), &dims, &arch, &mut current_version, &mut newest_seen, &policy_tx);
+                adopt(&s.payload().to_bytes(), &dims, &arch, &trust, &mut current_version, &mut newest_seen, &policy_tx, &mut weights_refused);
             }
         }
     }
@@ -209,7 +216,7 @@ pub async fn run(
             }
             w = weights_sub.recv_async() => {
                 if let Ok(s) = w {
-                    adopt(&s.payload().to_bytes(), &dims, &arch, &mut current_version, &mut newest_seen, &policy_tx);
+                    adopt(&s.payload().to_bytes(), &dims, &arch, &trust, &mut current_version, &mut newest_seen, &policy_tx, &mut weights_refused);
                 }
             }
             a = replay_alive.recv_async() => {
@@ -230,8 +237,19 @@ pub async fn run(
             r = replay_stats.recv_async() => {
                 let Ok(s) = r else { continue };
                 let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) else { continue };
+                if !replay_up {
+                    continue;
+                }
+                let mine = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch);
+                if let Some(o) = mine.filter(|o| !plausible(o, produced)) {
+                    implausible_stats += 1;
+                    if implausible_stats.is_power_of_two() {
+                        tracing::warn!("worker {id}: ignored replay stats acknowledging {} with only {produced} produced ({implausible_stats} so far)", o.watermark);
+                    }
+                    continue;
+                }
                 accepting = st.accepting;
-                if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch) {
+                if let Some(o) = mine {
                     if acks.update(&id, o) {
                         last_progress = Instant::now();
                     }
@@ -250,7 +268,7 @@ pub async fn run(
                     sent += first;
                     last_progress = Instant::now();
                 }
-                let st = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, current_version, newest_seen, t0);
+                let st = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, (current_version, newest_seen, weights_refused), t0);
                 let _ = stats_pub.put(encode(&Stats::Worker(st))).await;
             }
         }
@@ -263,7 +281,7 @@ pub async fn run(
     while !unacked.is_empty() && replay_up && Instant::now() < deadline {
         if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(200), replay_stats.recv_async()).await {
             if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
-                if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch) {
+                if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch && plausible(o, produced)) {
                     acks.update(&id, o);
                 }
             }
@@ -274,7 +292,7 @@ pub async fn run(
         }
     }
     let _ = env.join();
-    let stats = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, current_version, newest_seen, t0);
+    let stats = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, (current_version, newest_seen, weights_refused), t0);
     let _ = stats_pub.put(encode(&Stats::Worker(stats.clone()))).await;
     if unacked_items > 0 {
         tracing::warn!("worker {id}: stopping with {unacked_items} transitions unacknowledged");
@@ -298,32 +316,46 @@ async fn resend(publisher: &zenoh::pubsub::Publisher<'_>, unacked: &mut VecDeque
     (n, first)
 }
 
-/// Checks and installs new weights; anything not newer, malformed or mismatched is
-/// refused with a log line, and the current policy stays.
-fn adopt(bytes: &[u8], dims: &Dims, arch: &Arch, current: &mut u64, newest: &mut u64, tx: &watch::Sender<Option<Policy>>) {
-    let w = match decode::<Weights>(bytes, dims) {
-        Ok(w) => w,
-        Err(e) => {
-            tracing::warn!("worker: refused weights: {e}");
-            return;
+/// An acknowledgement no honest replay server sends: more than was produced, or more
+/// refused or lost than acknowledged.
+fn plausible(o: &navrl_proto::OriginStats, produced: u64) -> bool {
+    o.watermark <= produced && o.refused.saturating_add(o.lost) <= o.watermark
+}
+
+/// Checks and installs new weights; anything not newer, unsigned or forged, malformed
+/// or mismatched is refused with a log line and a count, and the current policy stays.
+#[allow(clippy::too_many_arguments)]
+fn adopt(bytes: &[u8], dims: &Dims, arch: &Arch, trust: &navrl_proto::Trust, current: &mut u64, newest: &mut u64, tx: &watch::Sender<Option<Policy>>, refused: &mut u64) {
+    let mut refuse = |why: String| {
+        *refused += 1;
+        if refused.is_power_of_two() {
+            tracing::warn!("worker: refused weights: {why} ({refused} so far); keeping version {current}");
         }
     };
-    *newest = (*newest).max(w.version);
+    let w = match decode::<Weights>(bytes, dims) {
+        Ok(w) => w,
+        Err(e) => return refuse(e.to_string()),
+    };
     if w.version <= *current {
         return;
     }
+    if let Err(e) = trust.check(&w) {
+        return refuse(format!("version {}: {e}", w.version));
+    }
+    let version = w.version;
     let bundle = Bundle::from_parts(w.meta, w.tensors.into_iter().map(|t| (t.name, t.shape.iter().map(|d| *d as usize).collect(), t.data.0)));
     match Policy::from_bundle(&bundle, Some(arch)) {
         Ok(p) => {
-            *current = w.version;
+            *newest = (*newest).max(version);
+            *current = version;
             let _ = tx.send(Some(p));
         }
-        Err(e) => tracing::warn!("worker: refused weights version {}: {e}; keeping version {}", w.version, current),
+        Err(e) => refuse(format!("version {version}: {e}")),
     }
 }
 
 #[allow(clippy::too_many_arguments)]
-fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64, u64, &Acks), buffered: usize, current: u64, newest: u64, t0: Instant) -> WorkerStats {
+fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64, u64, &Acks), buffered: usize, (current, newest, weights_refused): (u64, u64, u64), t0: Instant) -> WorkerStats {
     let steps = ctl.env_steps.load(Ordering::Relaxed);
     WorkerStats {
         worker: id.to_string(),
@@ -337,6 +369,7 @@ fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64,
         buffered: buffered as u64,
         policy_version: current,
         policy_lag: newest.saturating_sub(current),
+        weights_refused,
         success_rate: f32::from_bits(ctl.success_bits.load(Ordering::Relaxed) as u32),
         mean_return: f32::from_bits(ctl.return_bits.load(Ordering::Relaxed) as u32),
         steps_per_s: (steps as f64 / t0.elapsed().as_secs_f64().max(1e-3)) as f32,

@@ -62,7 +62,8 @@ mod tests {
     fn increments_track_the_command() {
         let r = RobotConfig::default();
         // 0.15 m/s per period at a_max 1.5 and dt 0.1: a command 0.075 above is half an increment.
-        assert_eq!(increments((0.575, 0.0), 0.5, 0.0, &r, 0.1), [0.5, 0.0]);
+        let a = increments((0.575, 0.0), 0.5, 0.0, &r, 0.1);
+        assert!((a[0] - 0.5).abs() < 1e-5 && a[1] == 0.0, "{a:?}");
         assert_eq!(increments((5.0, -9.0), 0.0, 0.0, &r, 0.1), [1.0, -1.0]);
         assert_eq!(increments((f32::NAN, 0.0), 0.3, 0.0, &r, 0.1), [0.0, 0.0]);
         // Applied by the robot model, the increment lands on the command.

@@ -38,3 +38,22 @@ impl SimError {
 }
 
 pub type Result<T> = std::result::Result<T, SimError>;
+
+/// Reads a file of at most `limit` bytes, refusing a larger one before reading it.
+pub fn read_bounded(path: &std::path::Path, limit: u64) -> Result<Vec<u8>> {
+    let io = |e: std::io::Error| SimError::Io { path: path.into(), source: e };
+    let len = std::fs::metadata(path).map_err(io)?.len();
+    if len > limit {
+        return Err(SimError::Parse { path: path.display().to_string(), reason: format!("{len} bytes, more than the {limit}-byte limit for this kind of file") });
+    }
+    std::fs::read(path).map_err(io)
+}
+
+/// The same, as UTF-8 text.
+pub fn read_text(path: &std::path::Path, limit: u64) -> Result<String> {
+    String::from_utf8(read_bounded(path, limit)?).map_err(|_| SimError::Parse { path: path.display().to_string(), reason: "not UTF-8 text".into() })
+}
+
+/// Limits: world and map YAML files, map images.
+pub const MAX_YAML: u64 = 16 << 20;
+pub const MAX_IMAGE: u64 = 256 << 20;

@@ -75,7 +75,7 @@ impl OccupancyMap {
     /// Loads a map YAML and its image.
     pub fn load(yaml_path: &Path) -> Result<OccupancyMap> {
         let name = yaml_path.display().to_string();
-        let text = std::fs::read_to_string(yaml_path).map_err(|e| SimError::Io { path: yaml_path.into(), source: e })?;
+        let text = crate::error::read_text(yaml_path, crate::error::MAX_YAML)?;
         let y: MapYaml = serde_yaml_ng::from_str(&text).map_err(|e| SimError::Parse { path: name.clone(), reason: e.to_string() })?;
         if !(y.resolution.is_finite() && y.resolution > 0.0) {
             return Err(SimError::invalid(&name, "resolution", format!("must be a positive number, got {}", y.resolution)));
@@ -219,7 +219,7 @@ pub struct Pgm {
 
 impl Pgm {
     pub fn load(path: &Path) -> Result<Pgm> {
-        let bytes = std::fs::read(path).map_err(|e| SimError::Io { path: path.into(), source: e })?;
+        let bytes = crate::error::read_bounded(path, crate::error::MAX_IMAGE)?;
         Pgm::parse(&bytes).map_err(|reason| SimError::Parse { path: path.display().to_string(), reason })
     }
 
@@ -258,7 +258,8 @@ impl Pgm {
                 data[..2 * n].chunks_exact(2).map(|c| u16::from_be_bytes([c[0], c[1]])).collect()
             }
         } else {
-            let mut px = Vec::with_capacity(n);
+            // Each ASCII pixel takes two bytes at least: the header cannot reserve more.
+            let mut px = Vec::with_capacity(n.min(bytes.len() / 2));
             for _ in 0..n {
                 let t = header_token(bytes, &mut pos).ok_or("truncated ASCII pixel data")?;
                 px.push(t.parse::<u16>().map_err(|_| format!("pixel `{t}` is not a number"))?);

@@ -60,7 +60,7 @@ pub struct NavrlConfig {
 
 impl NavrlConfig {
     pub fn load(path: &Path) -> anyhow::Result<NavrlConfig> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        let text = navrl_sim::error::read_text(path, 1 << 20).with_context(|| format!("reading config {}", path.display()))?;
         Self::parse(&text, &path.display().to_string())
     }
 

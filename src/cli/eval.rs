@@ -29,8 +29,7 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let bytes = std::fs::read(&a.weights).with_context(|| format!("reading {}", a.weights.display()))?;
-    let bundle = navrl_policy::Bundle::from_safetensors(&bytes).with_context(|| format!("loading {}", a.weights.display()))?;
+    let bundle = navrl_policy::weights::read_file(&a.weights)?;
     let policy = Policy::from_bundle(&bundle, None).with_context(|| format!("loading {}", a.weights.display()))?;
     let split = parse_split(&a.split)?;
     let env = EnvConfig::default();

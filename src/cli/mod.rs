@@ -43,11 +43,23 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// Simulator tools: generate scenarios, render episodes, difficulty floors.
     Sim(sim::SimArgs),
+    /// Makes a weights signing key (FILE, mode 0600) and its public half (FILE.pub).
+    Keygen {
+        /// Where the key goes; an existing key is read, not replaced.
+        file: std::path::PathBuf,
+    },
 }
 
 pub fn init_tracing(filter: &str) {
     let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(|| progress::LogWriter).with_target(false).try_init();
+}
+
+fn keygen(file: &std::path::Path) -> anyhow::Result<()> {
+    let k = navrl_proto::auth::signing_key(file)?;
+    println!("{}", navrl_proto::auth::hex(k.verifying_key().as_bytes()));
+    eprintln!("signing key {} (keep it on the learner), public key {} (for workers and robots)", file.display(), navrl_proto::auth::public_path(file).display());
+    Ok(())
 }
 
 pub fn run() -> ExitCode {
@@ -62,6 +74,7 @@ pub fn run() -> ExitCode {
         Cmd::Eval(a) => eval::run(a),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),
+        Cmd::Keygen { file } => keygen(&file),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

@@ -72,16 +72,17 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
     let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
     let policy = match &a.weights {
         Some(p) => {
-            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-            Some(navrl_policy::Policy::from_safetensors(&bytes, None).with_context(|| format!("loading policy {}", p.display()))?)
+            Some(navrl_policy::Policy::from_bundle(&navrl_policy::weights::read_file(p)?, None).with_context(|| format!("loading policy {}", p.display()))?)
         }
         None => None,
     };
-    let ros_net = NetConfig { mode: Some(cfg.ros.mode.clone()), listen: cfg.ros.listen.clone(), connect: cfg.ros.connect.clone(), multicast_scouting: false, zenoh_config: cfg.ros.zenoh_config.clone() };
+    let ros_net = NetConfig { mode: Some(cfg.ros.mode.clone()), listen: cfg.ros.listen.clone(), connect: cfg.ros.connect.clone(), multicast_scouting: false, zenoh_config: cfg.ros.zenoh_config.clone(), ..Default::default() };
+    // A policy file is trusted as the user gave it; weights from the topic must be signed.
+    let trust = if policy.is_some() { navrl_proto::Trust::Anyone } else { cfg.net.trust()? };
     // In ROS mode the weights come over the ROS session too, unless navrl's own
     // endpoints are given: one router (the robot's rmw_zenohd) can carry both.
     let own_navrl = !a.ros || !(cfg.net.connect.is_empty() && cfg.net.listen.is_empty() && cfg.net.zenoh_config.is_none());
-    let opts = navrl_inference::RobotOptions { cfg: cfg.robot.clone(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: id.clone(), policy, arch: None };
+    let opts = navrl_inference::RobotOptions { cfg: cfg.robot.clone(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: id.clone(), policy, arch: None, trust };
     let summary_path = a.summary.clone();
     let seconds = a.seconds;
     runtime()?.block_on(async move {

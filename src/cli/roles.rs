@@ -35,6 +35,16 @@ pub struct RoleArgs {
     /// the second segment of every key expression.
     #[arg(long)]
     pub run: Option<String>,
+    /// Workers and robots: the key weights must be signed with (64 hex characters, or
+    /// a file holding them, e.g. the learner's `weights.key.pub`).
+    #[arg(long)]
+    pub weights_public_key: Option<String>,
+    /// The learner: its signing key file (made if missing; default <run dir>/weights.key).
+    #[arg(long)]
+    pub weights_key: Option<PathBuf>,
+    /// Accept unsigned weights, and weights signed by anyone.
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 impl RoleArgs {
@@ -58,6 +68,13 @@ impl RoleArgs {
         if let Some(r) = &self.run {
             c.run.name = r.clone();
         }
+        if self.weights_public_key.is_some() {
+            c.net.weights_public_key = self.weights_public_key.clone();
+        }
+        if self.weights_key.is_some() {
+            c.net.weights_key = self.weights_key.clone();
+        }
+        c.net.insecure |= self.insecure;
         c.validate().map_err(anyhow::Error::msg)?;
         Ok(c)
     }
@@ -154,9 +171,10 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
     let shard = a.shard.unwrap_or_else(|| id.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3)) % shards);
     let epoch = now_epoch();
     let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ epoch ^ (shard << 32));
+    let trust = cfg.net.trust()?;
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
-        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), shutdown_signal()).await?;
+        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, shutdown_signal()).await?;
         println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
         close_session(s).await;
         Ok(())

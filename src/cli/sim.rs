@@ -101,8 +101,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             };
             let mut ctrl: Box<dyn Controller> = match &weights {
                 Some(w) => {
-                    let bytes = std::fs::read(w).with_context(|| format!("reading {}", w.display()))?;
-                    let b = navrl_policy::Bundle::from_safetensors(&bytes).with_context(|| format!("loading {}", w.display()))?;
+                    let b = navrl_policy::weights::read_file(w)?;
                     Box::new(navrl_learner::eval::PolicyController::new(navrl_policy::Policy::from_bundle(&b, None)?))
                 }
                 None => controller_by_name(&controller)?,

@@ -227,8 +227,13 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     let shared = Arc::new(LearnerShared::default());
     let (stop_learner_tx, stop_learner_rx) = tokio::sync::oneshot::channel::<()>();
     let mut sessions = vec![];
+    // The workers here trust the learner here; workers alone trust the configured key.
+    let mut trust = if roles.learner { navrl_proto::Trust::Anyone } else { cfg.net.trust()? };
     let learner = if roles.learner {
         let (core, io) = super::common::learner_parts(&cfg, &run_dir, resume, shared.clone())?;
+        if let Some(k) = &io.signer {
+            trust = navrl_proto::Trust::Key(k.verifying_key());
+        }
         let s = open_session(&peer_net).await.context("learner session")?;
         sessions.push(s.clone());
         Some(tokio::spawn(navrl_learner::run(s, cfg.learner.clone(), core, keys.clone(), "learner-0".into(), io, async move {
@@ -249,7 +254,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             worker_stops.push(tx);
             let id = format!("w{w}");
             let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ ((w as u64) << 32) ^ if cfg.run.lockstep { 0 } else { epoch });
-            workers.push(tokio::spawn(navrl_worker::run(s, cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), async move {
+            workers.push(tokio::spawn(navrl_worker::run(s, cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), trust.clone(), async move {
                 let _ = rx.await;
             })));
         }

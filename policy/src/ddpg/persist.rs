@@ -15,11 +15,10 @@ pub(crate) fn get_normalizer(b: &Bundle, dim: usize) -> Result<Normalizer, Weigh
     let s = b.meta.get("navrl.normalizer").ok_or(WeightsError::MissingMeta("navrl.normalizer"))?;
     let mut n: Normalizer = serde_json::from_str(s).map_err(|e| WeightsError::Format(format!("normaliser: {e}")))?;
     if n.dim() != dim || n.m2.len() != dim {
+        // (also catches a hostile list of another length)
         return Err(WeightsError::Arch(format!("normaliser has {} features, the architecture {}", n.dim(), dim)));
     }
-    if !n.is_finite() {
-        return Err(WeightsError::NonFinite { name: "navrl.normalizer".into(), index: 0 });
-    }
+    n.check().map_err(|e| WeightsError::Format(format!("normaliser: {e}")))?;
     n.refresh();
     Ok(n)
 }

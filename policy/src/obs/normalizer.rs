@@ -88,6 +88,24 @@ impl Normalizer {
     pub fn is_finite(&self) -> bool {
         self.count.is_finite() && self.mean.iter().chain(&self.m2).all(|v| v.is_finite()) && self.m2.iter().all(|v| *v >= 0.0)
     }
+
+    /// Everything `apply` relies on: finite statistics, a count >= 0, and a positive,
+    /// finite `eps` and `clip` (a negative clip would make the clamp panic).
+    pub fn check(&self) -> Result<(), String> {
+        if !self.is_finite() || self.count < 0.0 {
+            return Err("statistics are not finite (or a negative count or variance)".into());
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return Err(format!("eps {} must be positive and finite", self.eps));
+        }
+        if !(self.clip.is_finite() && self.clip > 0.0) {
+            return Err(format!("clip {} must be positive and finite", self.clip));
+        }
+        if self.m2.len() != self.mean.len() {
+            return Err(format!("{} means but {} variances", self.mean.len(), self.m2.len()));
+        }
+        Ok(())
+    }
 }
 
 #[cfg(test)]

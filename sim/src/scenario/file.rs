@@ -113,7 +113,7 @@ pub struct Resolved {
 impl WorldFile {
     /// Reads and validates a world file.
     pub fn load(path: &Path) -> Result<(WorldFile, PathBuf)> {
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io { path: path.into(), source: e })?;
+        let text = crate::error::read_text(path, crate::error::MAX_YAML)?;
         let wf = WorldFile::parse(&text, &path.display().to_string())?;
         Ok((wf, path.parent().unwrap_or(Path::new(".")).to_path_buf()))
     }

@@ -25,8 +25,7 @@ pub fn run(b: InferenceBench) -> Result<()> {
     use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
     let mut policy = match &b.policy {
         Some(p) => {
-            let bytes = std::fs::read(p).with_context(|| format!("reading policy {}", p.display()))?;
-            navrl_policy::Policy::from_safetensors(&bytes, None).with_context(|| format!("loading policy {}", p.display()))?
+            navrl_policy::Policy::from_bundle(&navrl_policy::weights::read_file(p)?, None).with_context(|| format!("loading policy {}", p.display()))?
         }
         None => {
             let arch = b.arch.arch()?;

@@ -15,7 +15,7 @@
 use anyhow::Result;
 use clap::Args;
 use navrl_policy::{Arch, Ddpg, DdpgConfig};
-use navrl_proto::{encode, Keys, NamedTensor, NetConfig, Weights, F32s};
+use navrl_proto::{encode, Keys, NetConfig, Weights};
 use navrl_ros2::msg::*;
 use navrl_ros2::{Node, NodeConfig, Qos};
 use std::sync::mpsc;
@@ -36,9 +36,11 @@ pub struct RobotBench {
     json: bool,
 }
 
-fn weights(b: &navrl_policy::Bundle, run: &str) -> Weights {
-    let tensors = b.tensors.iter().map(|t| NamedTensor { name: t.name.clone(), shape: t.shape.iter().map(|d| *d as u32).collect(), data: F32s(t.data.clone()) }).collect();
-    Weights { run: run.into(), version: b.version(), meta: b.meta.iter().map(|(k, v)| (k.clone(), v.clone())).collect(), tensors }
+/// Signed as the learner signs it.
+fn weights(b: &navrl_policy::Bundle, run: &str, key: &navrl_proto::auth::SigningKey) -> Weights {
+    let mut w = navrl_learner::core::bundle_to_weights(run, b);
+    navrl_proto::auth::sign(&mut w, key);
+    w
 }
 
 fn wall_ns() -> u64 {
@@ -62,7 +64,8 @@ pub async fn run(b: RobotBench) -> Result<()> {
     let robot_ros = crate::cli::common::open_session(&client).await?;
     let robot_navrl = crate::cli::common::open_session(&client).await?;
     let keys = Keys::new("bench").map_err(anyhow::Error::msg)?;
-    let opts = navrl_inference::RobotOptions { cfg: Default::default(), ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None };
+    let key = navrl_proto::auth::SigningKey::from_bytes(&[0x5a; 32]);
+    let opts = navrl_inference::RobotOptions { cfg: Default::default(), ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None, trust: navrl_proto::Trust::Key(key.verifying_key()) };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let robot = tokio::spawn(navrl_inference::run(robot_navrl.clone(), Some(robot_ros.clone()), opts, async move {
         let _ = stop_rx.await;
@@ -83,7 +86,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         .await
         .map_err(z)?;
     let arch = Arch::default();
-    let small = encode(&weights(&Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..Default::default() }, 1).export_policy(1), "bench"));
+    let small = encode(&weights(&Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..Default::default() }, 1).export_policy(1), "bench", &key));
     let n = 180;
     let scan = |stamp: u64| LaserScan { header: Header { stamp: Time::from_nanos(stamp), frame_id: "base_link".into() }, angle_min: -std::f32::consts::PI, angle_max: std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.05, range_max: 6.0, ranges: (0..n).map(|i| 2.0 + (i % 11) as f32 * 0.3).collect(), ..Default::default() };
     let odom = |stamp: u64| {
@@ -114,7 +117,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         tokio::time::sleep(Duration::from_millis(50)).await;
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
     }
-    let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench");
+    let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench", &key);
     big.tensors[0].data.0[0] += 1.0;
     let big = encode(&big);
     let big_len = big.len();
