@@ -7,6 +7,7 @@ use navrl_proto::{NamedTensor, SampleBatch, Weights, F32s};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
+#[derive(Clone)]
 pub enum Algo {
     Ddpg(Box<Ddpg<f32>>),
     Ppo(Box<Ppo<f32>>),
@@ -18,6 +19,27 @@ pub struct TrainStats {
     pub critic_loss: f32,
     pub actor_loss: f32,
     pub q_mean: f32,
+}
+
+impl TrainStats {
+    pub fn finite(&self) -> bool {
+        self.critic_loss.is_finite() && self.actor_loss.is_finite() && self.q_mean.is_finite()
+    }
+}
+
+/// The learning state at a known-good point, to roll back to.
+#[derive(Clone)]
+pub struct GoodState {
+    algo: Algo,
+    rng: Pcg64Mcg,
+    updates: u64,
+}
+
+/// Versions of a learner incarnation start here: the start time in seconds, shifted
+/// past 2^24 versions of any earlier incarnation. A learner restarted with or without
+/// `--resume` thus publishes versions every consumer takes as newer.
+pub fn version_floor(unix_s: u64) -> u64 {
+    unix_s << 24
 }
 
 pub struct LearnerCore {
@@ -89,6 +111,19 @@ impl LearnerCore {
         }
     }
 
+    /// A copy of the learning state to roll back to.
+    pub fn good_state(&self) -> GoodState {
+        GoodState { algo: self.algo.clone(), rng: self.rng.clone(), updates: self.updates }
+    }
+
+    /// Back to `g` (after a non-finite update). The version does not go back: the
+    /// next weights published are newer than any published before.
+    pub fn roll_back(&mut self, g: &GoodState) {
+        self.algo = g.algo.clone();
+        self.rng = g.rng.clone();
+        self.updates = g.updates;
+    }
+
     /// The acting policy at the current state, stamped with a new version.
     pub fn publish(&mut self) -> Bundle {
         self.version += 1;
@@ -124,5 +159,38 @@ impl LearnerCore {
             .map_err(|e| WeightsError::Format(format!("learner rng: {e}")))?;
         let updates = extra("learner_updates").and_then(|v| v.parse().ok()).ok_or(WeightsError::MissingMeta("navrl.extra.learner_updates"))?;
         Ok(LearnerCore { arch: arch.clone(), algo, version: b.version(), rng, updates })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn batch(arch: &Arch, n: usize, reward: f32) -> SampleBatch {
+        let (z, a) = (arch.zdim(), arch.adim);
+        let f = |k: usize| F32s((0..k).map(|i| ((i * 7) % 13) as f32 * 0.1).collect());
+        SampleBatch { obs_dim: z as u32, act_dim: a as u32, obs: f(n * z), next_obs: f(n * z), action: f(n * a), prev_action: f(n * a), reward: F32s(vec![reward; n]), done: vec![0; n], truncated: vec![0; n], policy_version: vec![1; n], stream: vec![1; n], step: (0..n as u32).collect(), ..Default::default() }
+    }
+
+    #[test]
+    fn a_diverged_update_rolls_back_to_the_last_good_state() {
+        let arch = Arch { hidden: 16, latent: 8, ..Arch::default() };
+        let mut c = LearnerCore::new(arch.clone(), DdpgConfig { batch: 8, ..Default::default() }, PpoConfig::default(), 1);
+        assert!(c.train(batch(&arch, 8, 0.5)).finite());
+        let good = c.good_state();
+        let before = c.checkpoint(&[]);
+        // A reward of 3e38 overflows the TD target: non-finite losses.
+        let st = c.train(batch(&arch, 8, 3e38));
+        assert!(!st.finite(), "{st:?}");
+        c.roll_back(&good);
+        assert_eq!(c.checkpoint(&[]).tensors, before.tensors, "every tensor as it was");
+        assert_eq!(c.updates, 1);
+        assert!(c.train(batch(&arch, 8, 0.5)).finite(), "and learning goes on");
+    }
+
+    #[test]
+    fn incarnations_publish_newer_versions() {
+        // A learner started a second later publishes versions above 2^24 of the first's.
+        assert!(version_floor(1_800_000_001) > version_floor(1_800_000_000) + (1 << 24) - 1);
     }
 }

@@ -41,6 +41,8 @@ pub struct LearnerConfig {
     pub eval_scenarios: usize,
     /// Checkpoint every this many updates (M); also on stop.
     pub checkpoint_every: u64,
+    /// `ckpt-<updates>` files kept besides `latest`.
+    pub checkpoint_keep: usize,
     /// Stop after this many updates (0: until told to stop).
     pub max_updates: u64,
     /// Lockstep: updates per round (one round per weights version); 0 = free running.
@@ -61,6 +63,7 @@ impl Default for LearnerConfig {
             eval_every_env_steps: 500_000,
             eval_scenarios: 20,
             checkpoint_every: 20_000,
+            checkpoint_keep: 3,
             max_updates: 0,
             lockstep_updates: 0,
             lockstep_transitions: 0,
@@ -94,6 +97,8 @@ pub struct LearnerShared {
     /// weights once validation is stable; navrl keeps the best and reports it).
     pub best: Mutex<Option<BestPolicy>>,
     pub stop: AtomicBool,
+    /// Updates rolled back for a non-finite loss or weight.
+    pub rollbacks: AtomicU64,
 }
 
 #[derive(Clone, Debug)]
@@ -108,6 +113,28 @@ pub struct BestPolicy {
 impl BestPolicy {
     fn beats(&self, s: &Summary) -> bool {
         (s.success_rate, s.episode_return.mean) > (self.val.success_rate, self.val.episode_return.mean)
+    }
+
+    /// The file form: the policy, with its validation score and counters in metadata.
+    pub fn to_bundle(&self) -> Bundle {
+        let mut b = self.bundle.clone();
+        b.meta.insert("navrl.best.val".into(), serde_json::to_string(&self.val).expect("summaries serialise"));
+        b.meta.insert("navrl.best.at".into(), format!("{} {} {}", self.version, self.updates, self.env_steps));
+        b.seal();
+        b
+    }
+
+    /// Reads `best_policy.safetensors` back (None when absent or without its score).
+    pub fn load(path: &Path) -> anyhow::Result<Option<BestPolicy>> {
+        if !path.exists() {
+            return Ok(None);
+        }
+        let b = navrl_policy::weights::read_file(path)?;
+        let (Some(val), Some(at)) = (b.meta.get("navrl.best.val"), b.meta.get("navrl.best.at")) else { return Ok(None) };
+        let val: Summary = serde_json::from_str(val).with_context(|| format!("{}: navrl.best.val", path.display()))?;
+        let n: Vec<u64> = at.split(' ').filter_map(|x| x.parse().ok()).collect();
+        anyhow::ensure!(n.len() == 3, "{}: navrl.best.at `{at}` is not `version updates env_steps`", path.display());
+        Ok(Some(BestPolicy { val, version: n[0], updates: n[1], env_steps: n[2], bundle: b }))
     }
 }
 
@@ -170,6 +197,12 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
         }
         encode(&w)
     };
+    // A new incarnation's versions start above every earlier one's (lockstep runs
+    // count from their checkpoint: their versions are part of what they reproduce).
+    if cfg.lockstep_updates == 0 {
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        core.version = core.version.max(crate::core::version_floor(now));
+    }
     // The first weights (or the resumed ones) go out before any update.
     let first = core.publish();
     let mut latest: Vec<u8> = wire(&first);
@@ -383,6 +416,16 @@ fn update_loop(
     let mut ups = 0.0f32;
     let mut staleness = 0.0f64;
     let lockstep = cfg.lockstep_updates > 0;
+    // The last state that was all finite: a diverged update rolls back to it.
+    let mut good = core.good_state();
+    let mut rollbacks = 0u64;
+    let mut roll_back = |core: &mut LearnerCore, good: &crate::core::GoodState, why: &str| {
+        rollbacks += 1;
+        let at = core.updates;
+        core.roll_back(good);
+        tracing::error!("learner: {why} at update {at}; rolled back to update {} ({rollbacks} rollbacks so far)", core.updates);
+        rollbacks
+    };
     loop {
         if io.shared.stop.load(Ordering::Relaxed) && !lockstep {
             break;
@@ -400,6 +443,10 @@ fn update_loop(
         let n = b.policy_version.len().max(1) as f64;
         staleness = 0.99 * staleness + 0.01 * (b.policy_version.iter().map(|v| core.version.saturating_sub(*v) as f64).sum::<f64>() / n);
         let st = core.train(b);
+        if !st.finite() {
+            io.shared.rollbacks.store(roll_back(core, &good, &format!("non-finite losses (critic {}, actor {})", st.critic_loss, st.actor_loss)), Ordering::Relaxed);
+            continue;
+        }
         acc = (acc.0 + st.critic_loss as f64, acc.1 + st.actor_loss as f64, acc.2 + st.q_mean as f64, acc.3 + 1);
         if core.updates % 1000 == 0 {
             let n = acc.3.max(1) as f64;
@@ -417,16 +464,22 @@ fn update_loop(
                 window = (Instant::now(), core.updates);
             }
             let bundle = core.publish();
+            if let Err(e) = bundle.verify() {
+                // Nothing non-finite is published: back to the last good state.
+                io.shared.rollbacks.store(roll_back(core, &good, &format!("weights not fit to publish ({e})")), Ordering::Relaxed);
+                continue;
+            }
+            good = core.good_state();
             io.shared.version.store(core.version, Ordering::Relaxed);
             let eval = io.shared.last_eval.lock().unwrap().as_ref().map(|r| (r.summary.success_rate, r.env_steps)).unwrap_or((0.0, 0));
-            let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1 };
+            let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1, rollbacks: io.shared.rollbacks.load(Ordering::Relaxed) };
             if weights.blocking_send((bundle, Some(ls))).is_err() {
                 break;
             }
             round.store(core.version, Ordering::Relaxed);
         }
         if core.updates % cfg.checkpoint_every.max(1) == 0 {
-            save_checkpoint(core, &io.run_dir)?;
+            save_checkpoint(core, &io.run_dir, cfg.checkpoint_keep)?;
         }
         let steps = env_steps.load(Ordering::Relaxed);
         if cfg.eval_every_env_steps > 0 && steps >= next_eval && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
@@ -443,9 +496,9 @@ fn update_loop(
                 if split == "val" {
                     let mut best = io.shared.best.lock().unwrap();
                     if best.as_ref().is_none_or(|b| b.beats(&row.summary)) {
-                        let bundle = core.policy_bundle();
-                        write_atomic(&io.run_dir.join("checkpoints").join("best_policy.safetensors"), &bundle.to_safetensors())?;
-                        *best = Some(BestPolicy { val: row.summary.clone(), version: core.version, updates: core.updates, env_steps: steps, bundle });
+                        let b = BestPolicy { val: row.summary.clone(), version: core.version, updates: core.updates, env_steps: steps, bundle: core.policy_bundle() };
+                        write_atomic(&best_policy_path(&io.run_dir), &b.to_bundle().to_safetensors())?;
+                        *best = Some(b);
                     }
                 } else {
                     *io.shared.last_eval.lock().unwrap() = Some(row);
@@ -456,24 +509,64 @@ fn update_loop(
             break;
         }
     }
-    save_checkpoint(core, &io.run_dir)?;
+    save_checkpoint(core, &io.run_dir, cfg.checkpoint_keep)?;
     Ok(())
 }
 
-/// Writes `checkpoints/ckpt-<updates>.safetensors` and `latest.safetensors`.
-pub fn save_checkpoint(core: &LearnerCore, run_dir: &Path) -> anyhow::Result<PathBuf> {
+pub fn best_policy_path(run_dir: &Path) -> PathBuf {
+    run_dir.join("checkpoints").join("best_policy.safetensors")
+}
+
+/// The `ckpt-<updates>.safetensors` files of a run, oldest first.
+fn checkpoints(dir: &Path) -> Vec<(u64, PathBuf)> {
+    let mut v: Vec<(u64, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| Some((e.file_name().to_str()?.strip_prefix("ckpt-")?.strip_suffix(".safetensors")?.parse().ok()?, e.path())))
+        .collect();
+    v.sort();
+    v
+}
+
+/// Writes `checkpoints/ckpt-<updates>.safetensors`, then points `latest.safetensors`
+/// at the same state (both by atomic rename), and keeps the newest `keep` ckpt files.
+/// A state with anything non-finite in it is never written.
+pub fn save_checkpoint(core: &LearnerCore, run_dir: &Path, keep: usize) -> anyhow::Result<PathBuf> {
     let dir = run_dir.join("checkpoints");
     std::fs::create_dir_all(&dir)?;
-    let bytes = core.checkpoint(&[]).to_safetensors();
+    let b = core.checkpoint(&[]);
+    b.verify().with_context(|| format!("refusing to checkpoint update {}", core.updates))?;
+    let bytes = b.to_safetensors();
+    let ckpt = dir.join(format!("ckpt-{}.safetensors", core.updates));
+    write_atomic(&ckpt, &bytes).with_context(|| format!("writing {}", ckpt.display()))?;
     let latest = latest_checkpoint(run_dir);
     write_atomic(&latest, &bytes).with_context(|| format!("writing {}", latest.display()))?;
+    let all = checkpoints(&dir);
+    for (_, p) in all.iter().take(all.len().saturating_sub(keep.max(1))) {
+        let _ = std::fs::remove_file(p);
+    }
     Ok(latest)
 }
 
-/// Loads a learner from `run_dir`'s latest checkpoint.
+/// Loads a learner from `run_dir`'s latest checkpoint, or, when that one is damaged,
+/// from the newest `ckpt-<updates>` that loads.
 pub fn resume(run_dir: &Path, arch: &Arch) -> anyhow::Result<LearnerCore> {
-    let p = latest_checkpoint(run_dir);
-    let bytes = std::fs::read(&p).with_context(|| format!("reading checkpoint {}", p.display()))?;
-    let b = Bundle::from_safetensors(&bytes).with_context(|| format!("checkpoint {}", p.display()))?;
-    LearnerCore::restore(&b, arch).with_context(|| format!("restoring from {}", p.display()))
+    let load = |p: &Path| -> anyhow::Result<LearnerCore> {
+        let b = navrl_policy::weights::read_file(p)?;
+        LearnerCore::restore(&b, arch).with_context(|| format!("restoring from {}", p.display()))
+    };
+    let latest = latest_checkpoint(run_dir);
+    match load(&latest) {
+        Ok(c) => Ok(c),
+        Err(e) => {
+            for (_, p) in checkpoints(&run_dir.join("checkpoints")).iter().rev() {
+                if let Ok(c) = load(p) {
+                    tracing::error!("learner: {e:#}; resumed from {} instead", p.display());
+                    return Ok(c);
+                }
+            }
+            Err(e)
+        }
+    }
 }

@@ -288,6 +288,8 @@ pub struct LearnerStats {
     /// Last evaluation on the held-out test split.
     pub eval_success: f32,
     pub eval_env_steps: u64,
+    /// Updates rolled back for a non-finite loss or weight.
+    pub rollbacks: u64,
 }
 
 /// Rollout worker progress.

@@ -6,7 +6,9 @@
 //! environment override it:
 //! - `NAVRL_ZENOH_MODE` (peer, client, router),
 //! - `NAVRL_ZENOH_LISTEN`, `NAVRL_ZENOH_CONNECT` (comma-separated endpoints),
-//! - `NAVRL_ZENOH_MULTICAST` (true or false).
+//! - `NAVRL_ZENOH_MULTICAST` (true or false),
+//! - `NAVRL_ZENOH_USER`, `NAVRL_ZENOH_PASSWORD`: this process's user/password
+//!   credentials (secrets belong in the environment, not in a shared file).
 
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -29,6 +31,9 @@ pub struct NetConfig {
     pub weights_public_key: Option<String>,
     /// Accept unsigned weights, and weights signed by anyone.
     pub insecure: bool,
+    /// User/password credentials, from the environment only.
+    #[serde(skip)]
+    pub credentials: Option<(String, String)>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -62,6 +67,11 @@ impl NetConfig {
         }
         if let Ok(c) = std::env::var("NAVRL_ZENOH_CONNECT") {
             self.connect = list(c);
+        }
+        match (std::env::var("NAVRL_ZENOH_USER"), std::env::var("NAVRL_ZENOH_PASSWORD")) {
+            (Ok(u), Ok(p)) => self.credentials = Some((u, p)),
+            (Ok(_), Err(_)) => return Err(NetError::Env { var: "NAVRL_ZENOH_PASSWORD", reason: "NAVRL_ZENOH_USER is set without it".into() }),
+            _ => {}
         }
         if let Ok(v) = std::env::var("NAVRL_ZENOH_MULTICAST") {
             self.multicast_scouting = match v.as_str() {
@@ -113,6 +123,10 @@ impl NetConfig {
         if !self.connect.is_empty() {
             set("connect/endpoints", serde_json::to_string(&self.connect).expect("strings serialise"))?;
         }
+        if let Some((u, p)) = &self.credentials {
+            set("transport/auth/usrpwd/user", serde_json::to_string(u).expect("strings serialise"))?;
+            set("transport/auth/usrpwd/password", serde_json::to_string(p).expect("strings serialise"))?;
+        }
         // A dead peer should be noticed in seconds, not the default 10 s.
         set("transport/link/tx/lease", "3000".into())?;
         // No message larger than navrl's largest kind (weights), instead of Zenoh's 1 GiB.
@@ -137,7 +151,7 @@ mod tests {
         let bad = NetConfig { listen: vec!["carrier-pigeon/x".into()], ..Default::default() };
         assert!(bad.to_zenoh().is_err(), "bad endpoint");
         // The configurations shipped for lab machines load.
-        for f in ["router", "tls", "usrpwd", "acl"] {
+        for f in ["router", "tls", "usrpwd", "acl", "client"] {
             let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/zenoh/{f}.json5"));
             let n = NetConfig { zenoh_config: Some(p.clone()), ..Default::default() };
             n.to_zenoh().unwrap_or_else(|e| panic!("{}: {e}", p.display()));

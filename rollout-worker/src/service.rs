@@ -291,7 +291,7 @@ pub async fn run(
             unacked_items -= (p.last - p.first + 1) as usize;
         }
     }
-    let _ = env.join();
+    env.join().map_err(|_| anyhow::anyhow!("worker {id}: the environment thread panicked"))?;
     let stats = worker_stats(&id, epoch, &ctl, (sent, resent, &acks), unacked_items, (current_version, newest_seen, weights_refused), t0);
     let _ = stats_pub.put(encode(&Stats::Worker(stats.clone()))).await;
     if unacked_items > 0 {

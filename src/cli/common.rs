@@ -53,6 +53,14 @@ pub fn now_epoch() -> u64 {
 /// and `navrl learner`.
 pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path, resume: bool, shared: std::sync::Arc<navrl_learner::service::LearnerShared>) -> anyhow::Result<(navrl_learner::core::LearnerCore, navrl_learner::service::LearnerIo)> {
     let core = if resume { navrl_learner::service::resume(run_dir, &cfg.arch)? } else { navrl_learner::core::LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
+    if resume {
+        // The best policy so far, and its score: a resumed run keeps it unless it does better.
+        let best = navrl_learner::service::BestPolicy::load(&navrl_learner::service::best_policy_path(run_dir))?;
+        if let Some(b) = &best {
+            tracing::info!("learner: resumed with the best policy so far (validation success {:.1}% at {} updates)", 100.0 * b.val.success_rate, b.updates);
+        }
+        *shared.best.lock().unwrap() = best;
+    }
     let scenarios = |split: navrl_sim::Split| -> anyhow::Result<Vec<_>> {
         if cfg.learner.eval_every_env_steps == 0 {
             return Ok(vec![]);

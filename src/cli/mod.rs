@@ -1,6 +1,7 @@
 //! Command-line surface. One module per subcommand family.
 
 mod bench;
+mod chaos;
 mod common;
 mod config;
 mod eval;
@@ -43,6 +44,8 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// Simulator tools: generate scenarios, render episodes, difficulty floors.
     Sim(sim::SimArgs),
+    /// Probes of a running cluster (what its access control refuses).
+    Chaos(chaos::ChaosArgs),
     /// Makes a weights signing key (FILE, mode 0600) and its public half (FILE.pub).
     Keygen {
         /// Where the key goes; an existing key is read, not replaced.
@@ -62,9 +65,24 @@ fn keygen(file: &std::path::Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A panic in any thread ends the process with exit code 101 and a log line naming
+/// the thread and the place: a role that lost a thread is not a role to keep running,
+/// and its supervisor (compose, systemd, `navrl train`'s caller) must see it.
+fn panics_are_failures() {
+    std::panic::set_hook(Box::new(|info| {
+        let thread = std::thread::current().name().unwrap_or("unnamed").to_string();
+        let what = info.payload().downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| info.payload().downcast_ref::<String>().cloned()).unwrap_or_else(|| "a panic".into());
+        let at = info.location().map(|l| format!("{}:{}", l.file(), l.line())).unwrap_or_default();
+        tracing::error!("thread `{thread}` panicked at {at}: {what}; navrl exits");
+        eprintln!("navrl: thread `{thread}` panicked at {at}: {what}");
+        std::process::exit(101);
+    }));
+}
+
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
     init_tracing(&cli.log);
+    panics_are_failures();
     let res = match cli.cmd {
         Cmd::Train(a) => train::run(a),
         Cmd::ReplayServer(a) => roles::replay(a),
@@ -75,6 +93,7 @@ pub fn run() -> ExitCode {
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),
         Cmd::Keygen { file } => keygen(&file),
+        Cmd::Chaos(a) => chaos::run(a),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,58 @@
+//! The secure cluster's router, for real: `navrl replay-server` started with the
+//! shipped deploy/zenoh/acl.json5 (TLS, user/password, access control), with
+//! certificates this test makes (rcgen) and a credentials file of its own. `navrl
+//! chaos acl` then tries, with each role's credentials, what the ACL must refuse:
+//! no credentials or a wrong password (no session), a worker putting weights, replay
+//! stats or sample replies, reading another worker's transitions or writing under its
+//! id; and what it must let through: a worker's own transitions, weights reaching
+//! workers, the learner's sample requests.
+
+mod util;
+
+use std::path::Path;
+use std::time::Duration;
+use util::{free_port, navrl, Proc};
+
+/// A CA and a router certificate for 127.0.0.1, in `dir/certs/`.
+fn certs(dir: &Path) {
+    use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, IsCa, KeyPair, SanType};
+    let certs = dir.join("certs");
+    std::fs::create_dir_all(&certs).unwrap();
+    let mut ca = CertificateParams::new(vec![]).unwrap();
+    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
+    let mut router = CertificateParams::new(vec!["localhost".to_string()]).unwrap();
+    router.subject_alt_names.push(SanType::IpAddress("127.0.0.1".parse().unwrap()));
+    let key = KeyPair::generate().unwrap();
+    let cert = router.signed_by(&key, &ca).unwrap();
+    std::fs::write(certs.join("ca.pem"), ca.pem()).unwrap();
+    std::fs::write(certs.join("router.pem"), cert.pem()).unwrap();
+    std::fs::write(certs.join("router-key.pem"), key.serialize_pem()).unwrap();
+}
+
+#[test]
+fn the_secure_router_refuses_what_each_role_must_not_do() {
+    let dir = tempfile::tempdir().unwrap();
+    certs(dir.path());
+    std::fs::write(dir.path().join("credentials.txt"), "w1:pw1-test\nw2:pw2-test\nlearner:pl-test\n").unwrap();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ep = format!("tls/127.0.0.1:{}", free_port());
+    let mut router = navrl();
+    router.current_dir(dir.path()).args(["replay-server", "--run", "acl", "--listen", &ep]).arg("--zenoh-config").arg(root.join("deploy/zenoh/acl.json5")).arg("--data-dir").arg(dir.path().join("replay"));
+    let mut router = Proc::start(router);
+    std::thread::sleep(Duration::from_millis(800));
+    let out = navrl()
+        .current_dir(dir.path())
+        .args(["chaos", "acl", "--run", "acl", "--connect", &ep, "--worker", "w1:pw1-test", "--other", "w2:pw2-test", "--learner", "learner:pl-test"])
+        .arg("--zenoh-config")
+        .arg(root.join("deploy/zenoh/client.json5"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    eprintln!("{}", String::from_utf8_lossy(&out.stderr));
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_default();
+    assert!(out.status.success() && last["passed"] == true, "{text}");
+    assert_eq!(last["checks"].as_array().unwrap().len(), 10, "{last}");
+    router.signal(libc::SIGTERM);
+    assert!(router.finish(Duration::from_secs(20)).success());
+}
