@@ -9,7 +9,7 @@ bin="${CARGO_TARGET_DIR:-$root/target}/release/navrl"
 [ -x "$bin" ] || (cd "$root" && cargo build --release)
 stage="$(mktemp -d)"
 trap 'rm -rf "$stage"' EXIT
-mkdir -p "$stage/rootfs/usr/local/bin" "$stage/rootfs/work" "$stage/rootfs/tmp" "$stage/rootfs/etc"
+mkdir -p "$stage/rootfs/usr/local/bin" "$stage/rootfs/work" "$stage/rootfs/etc" "$stage/rootfs/secrets" "$stage/writable/data" "$stage/writable/runs" "$stage/writable/tmp"
 cp "$bin" "$stage/rootfs/usr/local/bin/navrl"
 for lib in $(ldd "$bin" | awk '/=>/ {print $3} /ld-linux/ {print $1}'); do
   mkdir -p "$stage/rootfs$(dirname "$lib")"
@@ -18,6 +18,7 @@ done
 cp -r "$root/configs" "$root/worlds" "$stage/rootfs/work/"
 cp -r "$here/zenoh" "$stage/rootfs/work/zenoh"
 echo "navrl:x:1000:1000::/work:/usr/local/bin/navrl" > "$stage/rootfs/etc/passwd"
+echo "navrl:x:1000:" > "$stage/rootfs/etc/group"
 cp "$here/Dockerfile" "$stage/"
 docker build -q -t "$tag" "$stage"
 echo "built $tag"

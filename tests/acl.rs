@@ -5,7 +5,9 @@
 //! no credentials or a wrong password (no session), a worker putting weights, replay
 //! stats or sample replies, reading another worker's transitions or writing under its
 //! id; and what it must let through: a worker's own transitions, weights reaching
-//! workers, the learner's sample requests.
+//! workers, the learner's sample requests. Then a real learner and worker train
+//! through it, each with its own credentials: everything the worker produced is
+//! acknowledged, and it drives on the learner's signed weights.
 
 mod util;
 
@@ -53,6 +55,35 @@ fn the_secure_router_refuses_what_each_role_must_not_do() {
     let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_default();
     assert!(out.status.success() && last["passed"] == true, "{text}");
     assert_eq!(last["checks"].as_array().unwrap().len(), 10, "{last}");
+    // The roles themselves, through the same router, each with its own credentials.
+    let cfg = util::write_config(dir.path(), "");
+    let client = root.join("deploy/zenoh/client.json5");
+    let role = |user: &str, pw: &str, args: &[&str]| {
+        let mut c = navrl();
+        c.current_dir(dir.path()).env("NAVRL_ZENOH_USER", user).env("NAVRL_ZENOH_PASSWORD", pw).args(args).args(["--connect", &ep, "--run", "acl"]).arg("--zenoh-config").arg(&client).arg("--config").arg(&cfg);
+        c
+    };
+    let mut learner = role("learner", "pl-test", &["learner", "--id", "learner-0"]);
+    learner.arg("--run-dir").arg(dir.path().join("learner")).arg("--weights-key").arg(dir.path().join("weights.key"));
+    let mut learner = Proc::start(learner);
+    let public = dir.path().join("weights.key.pub");
+    let t = std::time::Instant::now();
+    while !public.exists() {
+        assert!(t.elapsed() < Duration::from_secs(30), "no public key");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut worker = role("w1", "pw1-test", &["worker", "--id", "w1", "--max-env-steps", "20000"]);
+    worker.arg("--weights-public-key").arg(&public);
+    let mut worker = Proc::start(worker);
+    assert!(worker.finish(Duration::from_secs(120)).success(), "the worker failed");
+    let w = worker.json("role", "worker");
+    assert_eq!(w["acknowledged"], w["produced"], "everything the worker produced was stored: {w}");
+    assert!(w["policy_version"].as_u64().unwrap() > 0, "the worker drove on the learner's signed weights: {w}");
+    // The learner works through what was stored before it is stopped.
+    std::thread::sleep(Duration::from_secs(3));
+    learner.signal(libc::SIGTERM);
+    assert!(learner.finish(Duration::from_secs(30)).success());
+    assert!(learner.json("role", "learner")["updates"].as_u64().unwrap() > 0);
     router.signal(libc::SIGTERM);
     assert!(router.finish(Duration::from_secs(20)).success());
 }

@@ -91,7 +91,9 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     let worker = open(net(Some(wc.clone()))).await.context("the worker's session")?;
     let other = open(net(Some(oc.clone()))).await.context("the other worker's session")?;
     let learner = open(net(Some(lc.clone()))).await.context("the learner's session")?;
-    let settle = || tokio::time::sleep(Duration::from_millis(700));
+    // Declarations and samples need a moment to cross the router; a loaded machine needs
+    // more, so the positive controls below wait until they hold (or 10 s).
+    let settle = || tokio::time::sleep(Duration::from_millis(1500));
     let (at_learner_weights, _s1) = collect(&learner, &keys.weights())?;
     let (at_learner_stats, _s2) = collect(&learner, &keys.stats("replay", "*"))?;
     let (at_worker_weights, _s3) = collect(&worker, &keys.weights())?;
@@ -127,6 +129,13 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     drop(q);
     settle().await;
     let has = |v: &Arc<Mutex<Vec<Vec<u8>>>>, m: &[u8]| v.lock().unwrap().iter().any(|x| x.as_slice() == m);
+    let origins = |w: &str| {
+        at_worker_stats.lock().unwrap().iter().filter_map(|b| decode::<Stats>(b, &dims).ok()).any(|s| matches!(s, Stats::Replay(r) if r.origins.iter().any(|o| o.worker == w && o.epoch == 7)))
+    };
+    let t = std::time::Instant::now();
+    while !(has(&at_worker_weights, b"the learner's weights") && origins(&wc.0)) && t.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     check("a worker's weights reach the learner", false, has(&at_learner_weights, b"forged weights"));
     check("a worker's replay stats reach the learner", false, has(&at_learner_stats, b"forged stats"));
     check("a worker's sample reply reaches the learner", false, answers.iter().any(|a| a.as_slice() == b"forged sample"));
@@ -134,9 +143,6 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     // (Its own puts under that key reach its own subscriber inside its session.)
     check("another worker's transitions reach a worker", false, has(&at_worker_theirs, b"their transitions"));
     check("the learner's weights reach a worker", true, has(&at_worker_weights, b"the learner's weights"));
-    let origins = |w: &str| {
-        at_worker_stats.lock().unwrap().iter().filter_map(|b| decode::<Stats>(b, &dims).ok()).any(|s| matches!(s, Stats::Replay(r) if r.origins.iter().any(|o| o.worker == w && o.epoch == 7)))
-    };
     check("a worker's own transitions are stored", true, origins(&wc.0));
     check("a worker's transitions under another worker's id are stored", false, origins(&oc.0));
     for s in [worker, other, learner] {
