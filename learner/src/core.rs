@@ -35,11 +35,12 @@ pub struct GoodState {
     updates: u64,
 }
 
-/// Versions of a learner incarnation start here: the start time in seconds, shifted
-/// past 2^24 versions of any earlier incarnation. A learner restarted with or without
+/// Versions of a learner incarnation start here: its start time in milliseconds,
+/// shifted past 2^20 versions of any earlier incarnation (a run publishing more spills
+/// into later milliseconds, still increasing). A learner restarted with or without
 /// `--resume` thus publishes versions every consumer takes as newer.
-pub fn version_floor(unix_s: u64) -> u64 {
-    unix_s << 24
+pub fn version_floor(unix_ms: u64) -> u64 {
+    unix_ms << 20
 }
 
 pub struct LearnerCore {
@@ -190,7 +191,8 @@ mod tests {
 
     #[test]
     fn incarnations_publish_newer_versions() {
-        // A learner started a second later publishes versions above 2^24 of the first's.
-        assert!(version_floor(1_800_000_001) > version_floor(1_800_000_000) + (1 << 24) - 1);
+        // A learner started a millisecond later publishes versions above 2^20 of the first's.
+        assert!(version_floor(1_800_000_000_001) > version_floor(1_800_000_000_000) + (1 << 20) - 1);
+        assert!(version_floor(4_102_444_800_000) < u64::MAX >> 1, "room until 2100");
     }
 }

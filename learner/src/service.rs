@@ -200,7 +200,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     // A new incarnation's versions start above every earlier one's (lockstep runs
     // count from their checkpoint: their versions are part of what they reproduce).
     if cfg.lockstep_updates == 0 {
-        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0);
         core.version = core.version.max(crate::core::version_floor(now));
     }
     // The first weights (or the resumed ones) go out before any update.
@@ -234,6 +234,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
 
     let mut stats_tick = tokio::time::interval(Duration::from_millis(cfg.stats_interval_ms.max(50)));
     let mut last = LearnerStats::default();
+    let (mut stats_accepted, mut implausible_stats): (Option<Instant>, u64) = (None, 0);
     tokio::pin!(shutdown);
     let mut stopping = false;
     loop {
@@ -261,12 +262,21 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
             r = replay_stats.recv_async() => {
                 if let Ok(s) = r {
                     if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
-                        // No replay server inserts a billion transitions between two stats.
+                        // The first stats may carry a long run's history; after them no
+                        // replay server inserts more than a few million a second.
                         let before = env_steps.load(Ordering::Relaxed);
-                        if st.inserted <= before.saturating_add(1_000_000_000) {
+                        let most = match stats_accepted {
+                            None => 1_000_000_000,
+                            Some(t) => 1_000_000 + (2_000_000.0 * t.elapsed().as_secs_f64()) as u64,
+                        };
+                        if st.inserted <= before.saturating_add(most) {
                             env_steps.fetch_max(st.inserted, Ordering::Relaxed);
+                            stats_accepted = Some(Instant::now());
                         } else {
-                            tracing::warn!("learner: ignored replay stats claiming {} inserts (had {before})", st.inserted);
+                            implausible_stats += 1;
+                            if implausible_stats.is_power_of_two() {
+                                tracing::warn!("learner: ignored replay stats claiming {} inserts (had {before}; {implausible_stats} so far)", st.inserted);
+                            }
                         }
                     }
                 }

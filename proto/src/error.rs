@@ -21,6 +21,8 @@ pub enum ProtoError {
     Trailing { kind: &'static str, trailing: usize },
     #[error("{field}[{index}] is not finite")]
     NonFinite { field: &'static str, index: usize },
+    #[error("{field}[{index}] is {value:e}, beyond the plausible magnitude {bound:e}")]
+    OutOfRange { field: &'static str, index: usize, value: f32, bound: f32 },
     #[error("{field} is {got}, this run uses {want}")]
     Dims { field: &'static str, got: usize, want: usize },
     #[error("{field} holds {got} values, expected {want}")]
@@ -42,6 +44,7 @@ impl ProtoError {
             ProtoError::Body { .. } => "malformed",
             ProtoError::Trailing { .. } => "trailing_bytes",
             ProtoError::NonFinite { .. } => "non_finite",
+            ProtoError::OutOfRange { .. } => "out_of_range",
             ProtoError::Dims { .. } => "dimensions",
             ProtoError::Length { .. } => "length",
             ProtoError::Invalid { .. } => "invalid",

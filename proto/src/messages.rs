@@ -6,9 +6,17 @@ use crate::error::ProtoError;
 use crate::floats::F32s;
 use bincode::{Decode, Encode};
 
+/// Largest magnitude a transition's value may have. States are metres, radians and
+/// m/s, rewards and actions are small; a value beyond this is no navigation data, and
+/// its square summed over a table would overflow the learner's f32 statistics.
+pub const PLAUSIBLE: f32 = 1e6;
+
 fn finite(field: &'static str, v: &F32s) -> Result<(), ProtoError> {
-    match v.first_non_finite() {
-        Some(index) => Err(ProtoError::NonFinite { field, index }),
+    if let Some(index) = v.first_non_finite() {
+        return Err(ProtoError::NonFinite { field, index });
+    }
+    match v.0.iter().position(|x| x.abs() > PLAUSIBLE) {
+        Some(index) => Err(ProtoError::OutOfRange { field, index, value: v.0[index], bound: PLAUSIBLE }),
         None => Ok(()),
     }
 }

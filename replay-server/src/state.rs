@@ -278,8 +278,11 @@ impl ReplayState {
         if let Err(e) = b.validate(&self.dims) {
             self.reject(&e);
             if b.origin_is_sound() {
-                // Logged as it came: replayed after a restart, it is refused the same way.
-                let lsn = self.log_if(logged, payload);
+                // Logged without its columns, so that refusals cost the disk a few bytes
+                // a transition: replayed after a restart, the stub is refused and
+                // charged to its origin the same way (its reason reads "length").
+                let stub = TransitionBatch { worker: b.worker.clone(), epoch: b.epoch, floor: b.floor, obs_dim: b.obs_dim, act_dim: b.act_dim, seq: b.seq.clone(), ..Default::default() };
+                let lsn = if logged { self.log_if(true, &navrl_proto::encode(&stub)) } else { None };
                 self.refuse(&b, &e.to_string());
                 self.note(&b.worker, b.epoch, lsn);
             }

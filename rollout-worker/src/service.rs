@@ -40,6 +40,9 @@ pub struct WorkerConfig {
     pub buffer_limit: usize,
     /// Resend unacknowledged batches after the watermark stalls this long (ms).
     pub resend_after_ms: u64,
+    /// On stop, wait at most this long (ms) for the replay server to acknowledge what is
+    /// outstanding, resending when it stalls.
+    pub drain_ms: u64,
     pub stats_interval_ms: u64,
     /// Lockstep: env steps per environment per weights version (0: free running).
     pub lockstep_steps: u64,
@@ -52,7 +55,7 @@ pub struct WorkerConfig {
 
 impl Default for WorkerConfig {
     fn default() -> Self {
-        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0, replay_id: "replay-0".into() }
+        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, drain_ms: 10_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0, replay_id: "replay-0".into() }
     }
 }
 
@@ -276,15 +279,25 @@ pub async fn run(
         ctl.paused.store(pause, Ordering::Relaxed);
     }
 
-    // Give the replay server a moment to acknowledge what is outstanding.
-    let deadline = Instant::now() + Duration::from_secs(3);
+    // Give the replay server a moment to acknowledge what is outstanding (a durable
+    // acknowledgement can trail the insert by a group commit, or more under load).
+    let deadline = Instant::now() + Duration::from_millis(cfg.drain_ms);
     while !unacked.is_empty() && replay_up && Instant::now() < deadline {
         if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(200), replay_stats.recv_async()).await {
             if let Ok(Stats::Replay(st)) = decode::<Stats>(&s.payload().to_bytes(), &dims) {
                 if let Some(o) = st.origins.iter().find(|o| o.worker == id && o.epoch == epoch && plausible(o, produced)) {
-                    acks.update(&id, o);
+                    if acks.update(&id, o) {
+                        last_progress = Instant::now();
+                    }
                 }
             }
+        }
+        if last_progress.elapsed() > resend_after {
+            tracing::info!("worker {id}: stopping; resending {unacked_items} unacknowledged transitions (watermark {} stalled {:?})", acks.watermark, last_progress.elapsed());
+            let (n, first) = resend(&publisher, &mut unacked).await;
+            resent += n.saturating_sub(first);
+            sent += first;
+            last_progress = Instant::now();
         }
         while unacked.front().is_some_and(|p| p.last < acks.watermark) {
             let p = unacked.pop_front().unwrap();

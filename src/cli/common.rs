@@ -73,3 +73,8 @@ pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path
     let io = navrl_learner::service::LearnerIo { run_dir: run_dir.to_path_buf(), test_scenarios: scenarios(navrl_sim::Split::Test)?, val_scenarios: scenarios(navrl_sim::Split::Val)?, env: cfg.env.clone(), shared, signer: Some(signer) };
     Ok((core, io))
 }
+
+/// An origin's counters in the summary JSON every replay server prints when it stops.
+pub fn origin_json(o: &navrl_proto::OriginStats) -> serde_json::Value {
+    serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "duplicates": o.duplicates, "gaps": o.gaps, "refused": o.refused, "lost": o.lost})
+}

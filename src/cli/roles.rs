@@ -133,7 +133,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
         let st = navrl_replay::run(s.clone(), cfg.replay.clone(), dims, keys, id, cfg.run.seed, None, shutdown_signal()).await?;
-        println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "refused": st.refused, "origins": st.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "gaps": o.gaps, "refused": o.refused})).collect::<Vec<_>>()}));
+        println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "refused": st.refused, "origins": st.origins.iter().map(super::common::origin_json).collect::<Vec<_>>()}));
         close_session(s).await;
         Ok(())
     })
@@ -147,6 +147,7 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
     std::fs::write(a.run_dir.join("config.toml"), cfg.to_toml())?;
     let shared = Arc::new(LearnerShared::default());
     let (core, io) = super::common::learner_parts(&cfg, &a.run_dir, a.resume, shared.clone())?;
+    let counters = shared.clone();
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
         let core = navrl_learner::run(s.clone(), cfg.learner.clone(), core, keys, id, io, async move {
@@ -154,7 +155,7 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
             shared.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         })
         .await?;
-        println!("{}", serde_json::json!({"role": "learner", "updates": core.updates, "version": core.version}));
+        println!("{}", serde_json::json!({"role": "learner", "updates": core.updates, "version": core.version, "rollbacks": counters.rollbacks.load(std::sync::atomic::Ordering::Relaxed)}));
         close_session(s).await;
         Ok(())
     })

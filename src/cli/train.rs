@@ -157,7 +157,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         "stopped_by": out.stopped_by,
         "updates": out.core.as_ref().map(|c| c.updates),
         "policy_version": out.core.as_ref().map(|c| c.version),
-        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "duplicates": r.duplicates, "gaps": r.gaps, "refused": r.refused, "origins": r.origins.iter().map(|o| serde_json::json!({"worker": o.worker, "epoch": o.epoch, "inserted": o.inserted, "watermark": o.watermark, "gaps": o.gaps, "refused": o.refused})).collect::<Vec<_>>()})),
+        "replay": out.replay.as_ref().map(|r| serde_json::json!({"inserted": r.inserted, "duplicates": r.duplicates, "gaps": r.gaps, "refused": r.refused, "origins": r.origins.iter().map(super::common::origin_json).collect::<Vec<_>>()})),
         "workers": out.workers.iter().map(|w| serde_json::json!({"worker": w.stats.worker, "epoch": w.stats.epoch, "produced": w.produced, "sent": w.stats.sent, "acknowledged": w.acknowledged, "refused": w.refused, "policy_version": w.stats.policy_version})).collect::<Vec<_>>(),
     }));
     if out.core.is_some() && cfg.run.final_eval_scenarios > 0 {

@@ -42,9 +42,23 @@ publish_every = 64
 resend_after_ms = 1500
 "#;
 
+/// Writes TEST_CONFIG with `extra` merged over it, table by table (TOML refuses a
+/// table declared twice, so the two texts cannot simply be concatenated).
 pub fn write_config(dir: &Path, extra: &str) -> PathBuf {
+    fn merge(base: &mut toml::Table, over: toml::Table) {
+        for (k, v) in over {
+            match (base.get_mut(&k), v) {
+                (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+                (_, v) => {
+                    base.insert(k, v);
+                }
+            }
+        }
+    }
+    let mut base: toml::Table = TEST_CONFIG.parse().unwrap();
+    merge(&mut base, extra.parse().expect("the test's extra configuration"));
     let p = dir.join("test.toml");
-    std::fs::write(&p, format!("{TEST_CONFIG}\n{extra}")).unwrap();
+    std::fs::write(&p, toml::to_string(&base).unwrap()).unwrap();
     p
 }
 
