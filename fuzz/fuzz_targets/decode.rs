@@ -1,6 +1,7 @@
 //! Fuzzes the one decoder with arbitrary bytes, as every message kind: it must return
 //! an error or a validated message, never panic, never allocate past the limits.
 //!   cargo fuzz run decode          (from fuzz/, with cargo-fuzz installed)
+//! On the stable toolchain, `navrl chaos fuzz` fuzzes every decoder (this one included).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;

@@ -1,4 +1,4 @@
-//! `navrl chaos`: probes of a running cluster.
+//! `navrl chaos`: probes of a running cluster, and fuzzing of every decoder ([`super::fuzz`]).
 //!
 //! `navrl chaos acl` joins a secure cluster (deploy/zenoh/acl.json5) with the
 //! credentials it is given and tries what each role must not do, with a positive
@@ -32,6 +32,8 @@ pub struct ChaosArgs {
 enum What {
     /// What a secure cluster's access control refuses.
     Acl(AclArgs),
+    /// Mutational fuzzing of every decoder (stable toolchain, in process).
+    Fuzz(super::fuzz::FuzzArgs),
 }
 
 #[derive(Args)]
@@ -71,6 +73,7 @@ fn collect(s: &zenoh::Session, key: &str) -> anyhow::Result<(Arc<Mutex<Vec<Vec<u
 pub fn run(a: ChaosArgs) -> anyhow::Result<()> {
     match a.what {
         What::Acl(a) => runtime()?.block_on(acl(a)),
+        What::Fuzz(a) => super::fuzz::run(a),
     }
 }
 

@@ -5,6 +5,7 @@ mod chaos;
 mod common;
 mod config;
 mod eval;
+mod fuzz;
 mod progress;
 mod report;
 mod robot;
