@@ -162,6 +162,9 @@ pub const PY_ZENOH: &str = "1.10.2";
 /// A Python with rosbags and eclipse-zenoh (pinned to navrl's zenoh): the system's when
 /// it has them, else a virtualenv the tests make under target/.
 pub fn ros_python() -> PathBuf {
+    // Tests of one binary run in parallel: one of them makes the virtualenv.
+    static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = MAKING.lock().unwrap_or_else(|e| e.into_inner());
     let probe = format!("import rosbags, zenoh, importlib.metadata as m; assert m.version('eclipse-zenoh') == '{PY_ZENOH}'");
     let has = |py: &Path| Command::new(py).args(["-c", &probe]).output().is_ok_and(|o| o.status.success());
     let system = PathBuf::from("python3");

@@ -1,4 +1,6 @@
-//! `navrl bench replay`: the replay server over Zenoh on TCP loopback.
+//! `navrl bench replay`: the replay server over Zenoh on TCP loopback, ingesting in
+//! memory, logged without fsync, and logged with fsync (`navrl replay-server`'s
+//! default), then sampling from the last.
 
 use anyhow::Result;
 use clap::Args;
@@ -21,30 +23,52 @@ pub struct ReplayBench {
     json: bool,
 }
 
+/// How the bench's server keeps what it stores.
+#[derive(Clone, Copy, PartialEq)]
+enum Keep {
+    Memory,
+    /// The log written, trusted to the page cache.
+    Disk,
+    /// The log fsynced before acknowledging: `navrl replay-server`'s default.
+    Fsync,
+}
+
+struct Ingest {
+    acked: u64,
+    seconds: f64,
+}
+
+/// Publishes for `seconds` as fast as Zenoh takes it, then waits until the server
+/// acknowledges everything (its origin watermark): acknowledged is what a worker may
+/// forget, so that is the figure.
+async fn ingest(client: &zenoh::Session, keys: &navrl_proto::Keys, rx: &tokio::sync::watch::Receiver<navrl_proto::ReplayStats>, batch: &mut navrl_proto::TransitionBatch, seconds: f64) -> Result<Ingest> {
+    use navrl_proto::encode;
+    let publisher = client.declare_publisher(keys.transitions(&batch.worker)).congestion_control(zenoh::qos::CongestionControl::Block).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    let n = batch.seq.len() as u64;
+    let t0 = Instant::now();
+    let mut next = 0u64;
+    while t0.elapsed().as_secs_f64() < seconds {
+        for (k, s) in batch.seq.iter_mut().enumerate() {
+            *s = next + k as u64;
+        }
+        next += n;
+        publisher.put(encode(&*batch)).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    }
+    let watermark = |st: &navrl_proto::ReplayStats| st.origins.iter().find(|o| o.worker == batch.worker && o.epoch == batch.epoch).map_or(0, |o| o.watermark);
+    let mut rx = rx.clone();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while watermark(&rx.borrow()) < next && Instant::now() < deadline {
+        let _ = tokio::time::timeout(Duration::from_millis(50), rx.changed()).await;
+    }
+    let acked = watermark(&rx.borrow());
+    Ok(Ingest { acked, seconds: t0.elapsed().as_secs_f64() })
+}
+
 pub async fn run(b: ReplayBench) -> Result<()> {
-    use navrl_proto::{encode, Dims, F32s, Keys, NetConfig, SampleRequest, TableKind, TransitionBatch};
+    use navrl_proto::{encode, Dims, F32s, Keys, NetConfig, TransitionBatch};
     let arch = navrl_policy::Arch::default();
     let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
     let keys = Keys::new("bench").map_err(anyhow::Error::msg)?;
-    let endpoint = format!("tcp/127.0.0.1:{}", crate::cli::common::free_port()?);
-    let server_net = NetConfig { mode: Some("peer".into()), listen: vec![endpoint.clone()], ..Default::default() };
-    let client_net = NetConfig { mode: Some("peer".into()), listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![endpoint.clone()], ..Default::default() };
-    let server = crate::cli::common::open_session(&server_net).await?;
-    let client = crate::cli::common::open_session(&client_net).await?;
-    // In memory, no rate limit: the ingest figure is the server's own ceiling.
-    let cfg = navrl_replay::ReplayConfig {
-        capacity: 100_000,
-        limiter: navrl_replay::limiter::LimiterConfig { samples_per_insert: 0.0, min_size: 1, error_buffer: 1e12 },
-        stats_interval_ms: 100,
-        ..Default::default()
-    };
-    let (tx, rx) = tokio::sync::watch::channel(Default::default());
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let srv = tokio::spawn(navrl_replay::run(server.clone(), cfg, dims, keys.clone(), "bench".into(), 1, Some(tx), async move {
-        let _ = stop_rx.await;
-    }));
-    tokio::time::sleep(Duration::from_millis(800)).await;
-    let publisher = client.declare_publisher(keys.transitions("w0")).congestion_control(zenoh::qos::CongestionControl::Block).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
     let n = b.per_message;
     let (o, a) = (dims.obs_dim, dims.act_dim);
     let mut batch = TransitionBatch {
@@ -67,28 +91,73 @@ pub async fn run(b: ReplayBench) -> Result<()> {
         logp: F32s::default(),
     };
     let message_bytes = encode(&batch).len();
-    // Ingest: publish as fast as Zenoh takes it, count what the server stored.
-    let start_inserted = rx.borrow().inserted;
-    let t0 = Instant::now();
-    let mut next = 0u64;
-    while t0.elapsed().as_secs_f64() < b.seconds {
-        for (k, s) in batch.seq.iter_mut().enumerate() {
-            *s = next + k as u64;
+    let mut rates = vec![];
+    let mut sampled = None;
+    // The default (fsync) last: its server also serves the sampling phase.
+    for keep in [Keep::Memory, Keep::Disk, Keep::Fsync] {
+        let dir = tempfile::tempdir()?;
+        let endpoint = format!("tcp/127.0.0.1:{}", crate::cli::common::free_port()?);
+        let server_net = NetConfig { mode: Some("peer".into()), listen: vec![endpoint.clone()], ..Default::default() };
+        let client_net = NetConfig { mode: Some("peer".into()), listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![endpoint.clone()], ..Default::default() };
+        let server = crate::cli::common::open_session(&server_net).await?;
+        let client = crate::cli::common::open_session(&client_net).await?;
+        // No rate limit: the ingest figure is the server's own ceiling.
+        let cfg = navrl_replay::ReplayConfig {
+            capacity: 100_000,
+            limiter: navrl_replay::limiter::LimiterConfig { samples_per_insert: 0.0, min_size: 1, error_buffer: 1e12 },
+            stats_interval_ms: 100,
+            data_dir: (keep != Keep::Memory).then(|| dir.path().to_path_buf()),
+            fsync: keep == Keep::Fsync,
+            ..Default::default()
+        };
+        let (tx, rx) = tokio::sync::watch::channel(Default::default());
+        let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let srv = tokio::spawn(navrl_replay::run(server.clone(), cfg, dims, keys.clone(), "bench".into(), 1, Some(tx), async move {
+            let _ = stop_rx.await;
+        }));
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        let got = ingest(&client, &keys, &rx, &mut batch, b.seconds).await?;
+        rates.push(got.acked as f64 / got.seconds);
+        if !b.json {
+            let what = match keep {
+                Keep::Memory => "in memory",
+                Keep::Disk => "logged, no fsync",
+                Keep::Fsync => "logged and fsynced (the default)",
+            };
+            println!("ingest {what}: {} transitions acknowledged in {:.2} s in messages of {n} ({message_bytes} bytes): {:.0} transitions/s", got.acked, got.seconds, got.acked as f64 / got.seconds);
         }
-        next += n as u64;
-        publisher.put(encode(&batch)).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        if keep == Keep::Fsync {
+            sampled = Some(sample(&client, &keys, &b).await);
+        }
+        let _ = stop_tx.send(());
+        let _ = srv.await;
+        crate::cli::common::close_session(client).await;
+        crate::cli::common::close_session(server).await;
+        batch.epoch += 1;
     }
-    // Let the server drain what is in flight, then read its count.
-    let mut rx2 = rx.clone();
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while rx2.borrow().inserted - start_inserted < next && Instant::now() < deadline {
-        let _ = tokio::time::timeout(Duration::from_millis(200), rx2.changed()).await;
+    let s = sampled.expect("the fsync phase samples");
+    if !b.json {
+        println!("sampling: {} batches of {} ({} bytes) in {:.2} s with {} in flight: {:.0} batches/s, p50 {:.2} ms, p99 {:.2} ms", s.served, b.batch, s.bytes, s.seconds, b.inflight, s.per_s, s.p50_ms, s.p99_ms);
     }
-    let ingest_s = t0.elapsed().as_secs_f64();
-    let stored = rx.borrow().inserted - start_inserted;
-    let ingest = stored as f64 / ingest_s;
+    println!(
+        "{}",
+        serde_json::json!({"bench": "replay", "ingest_transitions_per_s": rates[2].round(), "ingest_no_fsync_per_s": rates[1].round(), "ingest_memory_per_s": rates[0].round(), "fsync_cost": ((1.0 - rates[2] / rates[1]) * 1000.0).round() / 1000.0, "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": s.per_s.round(), "sample_batch": b.batch, "sample_bytes": s.bytes, "inflight": b.inflight, "sample_p50_ms": (s.p50_ms * 1000.0).round() / 1000.0, "sample_p99_ms": (s.p99_ms * 1000.0).round() / 1000.0})
+    );
+    Ok(())
+}
 
-    // Sampling: `inflight` queries outstanding, batches of `batch`.
+struct Sampled {
+    served: u64,
+    bytes: usize,
+    seconds: f64,
+    per_s: f64,
+    p50_ms: f64,
+    p99_ms: f64,
+}
+
+/// `inflight` sample queries outstanding for `seconds`, batches of `batch`.
+async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBench) -> Sampled {
+    use navrl_proto::{encode, SampleRequest, TableKind};
     let mut lat = vec![];
     let mut set = tokio::task::JoinSet::new();
     let t1 = Instant::now();
@@ -116,21 +185,8 @@ pub async fn run(b: ReplayBench) -> Result<()> {
             None => break,
         }
     }
-    let sample_s = t1.elapsed().as_secs_f64();
+    let seconds = t1.elapsed().as_secs_f64();
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() as f64 * p) as usize).min(lat.len() - 1)] };
-    let _ = stop_tx.send(());
-    let _ = srv.await;
-    crate::cli::common::close_session(client).await;
-    crate::cli::common::close_session(server).await;
-    let bps = served as f64 / sample_s;
-    if !b.json {
-        println!("ingest: {stored} transitions in {ingest_s:.2} s in messages of {n} ({message_bytes} bytes): {ingest:.0} transitions/s");
-        println!("sampling: {served} batches of {} ({bytes} bytes) in {sample_s:.2} s with {} in flight: {bps:.0} batches/s, p50 {:.2} ms, p99 {:.2} ms", b.batch, b.inflight, q(0.5), q(0.99));
-    }
-    println!(
-        "{}",
-        serde_json::json!({"bench": "replay", "ingest_transitions_per_s": ingest.round(), "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": bps.round(), "sample_batch": b.batch, "sample_bytes": bytes, "inflight": b.inflight, "sample_p50_ms": (q(0.5) * 1000.0).round() / 1000.0, "sample_p99_ms": (q(0.99) * 1000.0).round() / 1000.0})
-    );
-    Ok(())
+    Sampled { served, bytes, seconds, per_s: served as f64 / seconds, p50_ms: q(0.5), p99_ms: q(0.99) }
 }
