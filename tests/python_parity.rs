@@ -2,26 +2,15 @@
 //! reproduces the Rust decision on 100 states to within 1e-5, for every DDPG variant.
 //! The test makes its own virtualenv under target/ when numpy or safetensors is missing.
 
+mod util;
+
 use navrl_policy::{Arch, Ddpg, Policy, Variant};
 use rand::{RngExt, SeedableRng};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn python() -> PathBuf {
-    let has = |py: &Path| Command::new(py).args(["-c", "import numpy, safetensors"]).output().is_ok_and(|o| o.status.success());
-    let system = PathBuf::from("python3");
-    if has(&system) {
-        return system;
-    }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-parity-venv");
-    let py = venv.join("bin/python");
-    if !has(&py) {
-        let st = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().expect("python3 is needed for the parity test");
-        assert!(st.success(), "python3 -m venv failed");
-        let st = Command::new(&py).args(["-m", "pip", "install", "--quiet", "numpy", "safetensors"]).status().expect("pip");
-        assert!(st.success(), "pip install numpy safetensors failed");
-    }
-    py
+    util::python("py-parity-venv", "import numpy, safetensors", &["numpy", "safetensors"])
 }
 
 #[test]

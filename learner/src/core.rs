@@ -131,6 +131,15 @@ impl LearnerCore {
         self.policy_bundle()
     }
 
+    /// The encoder's gate activations in the last update's batch (DDPG variants with a
+    /// gate; PPO's encoder is not looked into).
+    pub fn gates(&self) -> Option<Vec<f64>> {
+        match &self.algo {
+            Algo::Ddpg(d) => d.encoder.as_ref()?.gates().map(|g| g.iter().map(|x| *x as f64).collect()),
+            Algo::Ppo(_) => None,
+        }
+    }
+
     pub fn policy_bundle(&self) -> Bundle {
         match &self.algo {
             Algo::Ddpg(d) => d.export_policy(self.version),

@@ -5,9 +5,11 @@
 //! - [`eval`]: evaluation on the held-out split.
 //! - [`service`]: the Zenoh side: sample queries in flight, weight broadcasts,
 //!   evaluation, checkpoints.
+//! - [`tensorboard`]: event files for TensorBoard.
 
 pub mod core;
 pub mod eval;
 pub mod service;
+pub mod tensorboard;
 
 pub use service::{run, LearnerConfig, LearnerIo, LearnerShared};

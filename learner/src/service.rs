@@ -99,6 +99,8 @@ pub struct LearnerShared {
     pub stop: AtomicBool,
     /// Updates rolled back for a non-finite loss or weight.
     pub rollbacks: AtomicU64,
+    /// Items in the replay table, from its latest stats.
+    pub replay_size: AtomicU64,
 }
 
 #[derive(Clone, Debug)]
@@ -149,6 +151,53 @@ pub struct LearnerIo {
     pub shared: Arc<LearnerShared>,
     /// Signs every weights message (consumers verify it); None publishes them unsigned.
     pub signer: Option<navrl_proto::auth::SigningKey>,
+    /// The run's whole configuration, as text for TensorBoard.
+    pub config_text: String,
+}
+
+/// The learner's TensorBoard file: a failed write is logged and counted, and ends
+/// TensorBoard output (never training: the CSVs stay the record).
+struct Board {
+    w: Option<crate::tensorboard::EventWriter>,
+    failures: u64,
+}
+
+impl Board {
+    fn open(dir: &Path, config: &str) -> Board {
+        let mut b = Board { w: None, failures: 0 };
+        match crate::tensorboard::EventWriter::create(dir) {
+            Ok(w) => {
+                tracing::info!("learner: TensorBoard events in {}", w.path().display());
+                b.w = Some(w);
+                b.write(|w| w.text(0, "config", &format!("```toml\n{config}\n```")));
+            }
+            Err(e) => b.fail(&format!("creating an event file in {}: {e}", dir.display())),
+        }
+        b
+    }
+
+    fn fail(&mut self, why: &str) {
+        self.failures += 1;
+        self.w = None;
+        tracing::warn!("learner: TensorBoard output stopped: {why} ({} failures)", self.failures);
+    }
+
+    fn write(&mut self, f: impl FnOnce(&mut crate::tensorboard::EventWriter) -> std::io::Result<()>) {
+        if let Some(w) = self.w.as_mut() {
+            if let Err(e) = f(w) {
+                let p = w.path().display().to_string();
+                self.fail(&format!("writing {p}: {e}"));
+            }
+        }
+    }
+
+    fn scalars(&mut self, step: u64, values: &[(&str, f64)]) {
+        self.write(|w| w.scalars(step, values));
+    }
+
+    fn histogram(&mut self, step: u64, tag: &str, xs: &[f64]) {
+        self.write(|w| w.histogram(step, tag, xs, 30));
+    }
 }
 
 const CSV_HEADER: &str = "split,env_steps,updates,version,wall_s,success_rate,collision_rate,unit_collision_rate,timeout_rate,spl,path_length,path_cost,jitter,turning,pauses,min_clearance,return\n";
@@ -224,6 +273,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let upd_cfg = cfg.clone();
     let upd_env = env_steps.clone();
     let upd_round = round.clone();
+    let shared = io.shared.clone();
     let updater = std::thread::Builder::new().name("learner-update".into()).spawn(move || -> anyhow::Result<LearnerCore> {
         update_loop(&mut core, &upd_cfg, &io, batch_rx, &weights_tx, &upd_env, &upd_round, t0)?;
         Ok(core)
@@ -271,6 +321,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                         };
                         if st.inserted <= before.saturating_add(most) {
                             env_steps.fetch_max(st.inserted, Ordering::Relaxed);
+                            shared.replay_size.store(st.size.min(st.capacity), Ordering::Relaxed);
                             stats_accepted = Some(Instant::now());
                         } else {
                             implausible_stats += 1;
@@ -420,6 +471,8 @@ fn update_loop(
     if !train_csv.exists() {
         std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness\n").with_context(|| format!("writing {}", train_csv.display()))?;
     }
+    let mut tb = Board::open(&io.run_dir.join("tb"), &io.config_text);
+    let mut tb_window = (Instant::now(), env_steps.load(Ordering::Relaxed));
     let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
     let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
     let mut window = (Instant::now(), core.updates);
@@ -462,6 +515,25 @@ fn update_loop(
             let n = acc.3.max(1) as f64;
             let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
             std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
+            let steps = env_steps.load(Ordering::Relaxed);
+            let steps_per_s = steps.saturating_sub(tb_window.1) as f64 / tb_window.0.elapsed().as_secs_f64().max(1e-9);
+            tb_window = (Instant::now(), steps);
+            tb.scalars(
+                steps,
+                &[
+                    ("loss/critic", acc.0 / n),
+                    ("loss/actor", acc.1 / n),
+                    ("q/mean", acc.2 / n),
+                    ("perf/updates_per_s", ups as f64),
+                    ("perf/env_steps_per_s", steps_per_s),
+                    ("perf/updates", core.updates as f64),
+                    ("replay/size", io.shared.replay_size.load(Ordering::Relaxed) as f64),
+                    ("policy/lag_versions", staleness),
+                ],
+            );
+            if let Some(g) = core.gates() {
+                tb.histogram(steps, "encoder/gate", &g);
+            }
             acc = (0.0, 0.0, 0.0, 0);
         }
         io.shared.updates.store(core.updates, Ordering::Relaxed);
@@ -502,6 +574,8 @@ fn update_loop(
                 let eps = evaluate_policy(policy.clone(), scenarios, &io.env);
                 let row = EvalRow { split: split.into(), env_steps: steps, updates: core.updates, version: core.version, wall_s: t0.elapsed().as_secs_f64(), summary: Summary::of(&eps) };
                 std::fs::OpenOptions::new().append(true).open(&eval_csv).and_then(|mut f| f.write_all(csv_row(&row).as_bytes())).with_context(|| format!("appending {}", eval_csv.display()))?;
+                let sm = &row.summary;
+                tb.scalars(steps, &[(&format!("{split}/success_rate"), sm.success_rate as f64), (&format!("{split}/collision_rate"), sm.collision_rate as f64), (&format!("{split}/timeout_rate"), sm.timeout_rate as f64), (&format!("{split}/spl"), sm.spl.mean as f64)]);
                 tracing::info!("{split} at {} env steps: success {:.1}% collision {:.1}% timeout {:.1}%", steps, 100.0 * row.summary.success_rate, 100.0 * row.summary.collision_rate, 100.0 * row.summary.timeout_rate);
                 if split == "val" {
                     let mut best = io.shared.best.lock().unwrap();

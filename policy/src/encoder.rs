@@ -62,6 +62,11 @@ impl<T: Real> Encoder<T> {
         self.proj.inputs()
     }
 
+    /// The gate activations g of the last forward pass (latent x B), if gated.
+    pub fn gates(&self) -> Option<&[T]> {
+        self.gate.as_ref().map(|_| self.g.as_slice()).filter(|g| !g.is_empty())
+    }
+
     /// Encodes `e` (zdim x B) given the previous actions `a_prev` (adim x B).
     pub fn forward(&mut self, e: &DMatrix<T>, a_prev: &DMatrix<T>) -> &DMatrix<T> {
         let b = e.ncols();

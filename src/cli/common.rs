@@ -70,7 +70,7 @@ pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path
     let key_path = cfg.net.weights_key.clone().unwrap_or_else(|| run_dir.join("weights.key"));
     let signer = navrl_proto::auth::signing_key(&key_path)?;
     tracing::info!("learner: weights signed with key {} (public key in {})", navrl_proto::auth::hex(signer.verifying_key().as_bytes()), navrl_proto::auth::public_path(&key_path).display());
-    let io = navrl_learner::service::LearnerIo { run_dir: run_dir.to_path_buf(), test_scenarios: scenarios(navrl_sim::Split::Test)?, val_scenarios: scenarios(navrl_sim::Split::Val)?, env: cfg.env.clone(), shared, signer: Some(signer) };
+    let io = navrl_learner::service::LearnerIo { run_dir: run_dir.to_path_buf(), test_scenarios: scenarios(navrl_sim::Split::Test)?, val_scenarios: scenarios(navrl_sim::Split::Val)?, env: cfg.env.clone(), shared, signer: Some(signer), config_text: cfg.to_toml() };
     Ok((core, io))
 }
 

@@ -159,25 +159,35 @@ impl Drop for Proc {
 /// The eclipse-zenoh release the Python peers pin: navrl's zenoh version.
 pub const PY_ZENOH: &str = "1.10.2";
 
-/// A Python with rosbags and eclipse-zenoh (pinned to navrl's zenoh): the system's when
-/// it has them, else a virtualenv the tests make under target/.
-pub fn ros_python() -> PathBuf {
-    // Tests of one binary run in parallel: one of them makes the virtualenv.
+/// A Python that passes `probe`: the system's when it does, else a virtualenv under
+/// target/`venv` with `packages` installed (made once per test binary at a time).
+pub fn python(venv: &str, probe: &str, packages: &[&str]) -> PathBuf {
     static MAKING: std::sync::Mutex<()> = std::sync::Mutex::new(());
     let _one = MAKING.lock().unwrap_or_else(|e| e.into_inner());
-    let probe = format!("import rosbags, zenoh, importlib.metadata as m; assert m.version('eclipse-zenoh') == '{PY_ZENOH}'");
-    let has = |py: &Path| Command::new(py).args(["-c", &probe]).output().is_ok_and(|o| o.status.success());
+    let has = |py: &Path| Command::new(py).args(["-c", probe]).output().is_ok_and(|o| o.status.success());
     let system = PathBuf::from("python3");
     if has(&system) {
         return system;
     }
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/py-ros-venv");
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("target").join(venv);
     let py = venv.join("bin/python");
     if !has(&py) {
-        let st = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().expect("python3 is needed for the ROS 2 tests");
-        assert!(st.success(), "python3 -m venv failed");
-        let st = Command::new(&py).args(["-m", "pip", "install", "--quiet", "rosbags", &format!("eclipse-zenoh=={PY_ZENOH}")]).status().expect("pip");
-        assert!(st.success(), "pip install rosbags eclipse-zenoh failed");
+        let st = Command::new("python3").arg("-m").arg("venv").arg(&venv).status().expect("python3 is needed for the tests against Python implementations");
+        assert!(st.success(), "python3 -m venv {} failed", venv.display());
+        let st = Command::new(&py).args(["-m", "pip", "install", "--quiet"]).args(packages).status().expect("pip");
+        assert!(st.success(), "pip install {packages:?} failed");
+        assert!(has(&py), "{} still fails `{probe}` after installing {packages:?}", py.display());
     }
     py
+}
+
+/// A Python with rosbags and eclipse-zenoh (pinned to navrl's zenoh).
+pub fn ros_python() -> PathBuf {
+    let probe = format!("import rosbags, zenoh, importlib.metadata as m; assert m.version('eclipse-zenoh') == '{PY_ZENOH}'");
+    python("py-ros-venv", &probe, &["rosbags", &format!("eclipse-zenoh=={PY_ZENOH}")])
+}
+
+/// A Python with the tensorboard package (its event-file reader).
+pub fn tb_python() -> PathBuf {
+    python("py-tb-venv", "import tensorboard.backend.event_processing.event_accumulator", &["tensorboard"])
 }
