@@ -1,5 +1,5 @@
-//! The terminal progress bar of long commands, and a log writer that keeps log lines
-//! from tearing through it.
+//! The terminal progress bar of long commands, a log writer that keeps log lines
+//! from tearing through it, and where JSON event lines go.
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::Write;
@@ -7,6 +7,32 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 static BAR: OnceLock<ProgressBar> = OnceLock::new();
+static EVENTS: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
+
+/// Event lines also go to `path` (appended), e.g. the run directory's `events.jsonl`.
+pub fn events_to(path: &std::path::Path) -> std::io::Result<()> {
+    let f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+    *EVENTS.lock().unwrap_or_else(|e| e.into_inner()) = Some(f);
+    Ok(())
+}
+
+/// One JSON event line: to the events file when there is one, and to stdout for
+/// scripts, unless stdout is a terminal with an events file (a person reads the bar
+/// and the log, not JSON).
+pub fn event(v: &serde_json::Value) {
+    use std::io::IsTerminal;
+    let line = format!("{v}\n");
+    let mut file = EVENTS.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(f) = file.as_mut() {
+        if let Err(e) = f.write_all(line.as_bytes()) {
+            tracing::warn!("writing an event line: {e}; events go to stdout only from now on");
+            *file = None;
+        }
+    }
+    if file.is_none() || !std::io::stdout().is_terminal() {
+        let _ = std::io::stdout().write_all(line.as_bytes());
+    }
+}
 
 pub fn bar(quiet: bool, minutes: f64) -> ProgressBar {
     let total = if minutes > 0.0 { (minutes * 60.0) as u64 } else { 0 };

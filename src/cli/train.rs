@@ -150,9 +150,11 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     std::fs::write(run_dir.join("config.toml"), cfg.to_toml()).context("writing the resolved config")?;
+    let events = run_dir.join("events.jsonl");
+    super::progress::events_to(&events).with_context(|| format!("opening {}", events.display()))?;
     let rt = runtime()?;
     let out = rt.block_on(embedded(cfg.clone(), run_dir.clone(), a.resume.is_some(), a.quiet, roles, a.listen.clone(), a.connect.clone()))?;
-    println!("{}", serde_json::json!({
+    super::progress::event(&serde_json::json!({
         "event": "stopped",
         "stopped_by": out.stopped_by,
         "updates": out.core.as_ref().map(|c| c.updates),
@@ -289,7 +291,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             } else {
                 tracing::warn!("{role} {id} left (liveliness token gone)");
             }
-            println!("{}", serde_json::json!({"event": if joined { "joined" } else { "left" }, "role": role, "id": id}));
+            super::progress::event(&serde_json::json!({"event": if joined { "joined" } else { "left" }, "role": role, "id": id}));
         }
     });
     let bar = super::progress::bar(quiet, cfg.run.minutes);
