@@ -50,6 +50,12 @@ fn train_tiny_then_eval_and_resume() {
     }
     let out = run_ok(&["eval", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--scenarios", "1"]);
     assert!(out.contains("| dwa |") && out.contains("navrl-full"), "{out}");
+    // The trained policy's episode, animated.
+    let ep = dir.path().join("ep");
+    run_ok(&["sim", "render", "--animate", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--out", ep.to_str().unwrap()]);
+    let gif = std::fs::read(ep.with_extension("gif")).unwrap();
+    assert!(gif.starts_with(b"GIF89a") && gif.len() < 8 << 20, "{} bytes", gif.len());
+    assert!(ep.with_extension("png").exists() && ep.with_extension("svg").exists());
     // Resume continues from the checkpoint: the update count goes on from 300.
     let mut p = Proc::start({
         let mut c = navrl();

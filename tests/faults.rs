@@ -26,7 +26,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use util::{free_port, navrl, write_config, Proc};
+use util::{navrl, write_config, Proc};
 use zenoh::Wait;
 
 const RUN: &str = "faults";
@@ -58,14 +58,7 @@ struct Cluster {
 impl Cluster {
     /// `worker_extra`: more keys of the `[worker]` table.
     fn new(dir: &Path, worker_extra: &str) -> Cluster {
-        let port = free_port();
-        let ep = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"router\"").unwrap();
-        c.insert_json5("listen/endpoints", &format!("[\"{ep}\"]")).unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        c.insert_json5("transport/link/tx/lease", "3000").unwrap();
-        let router = zenoh::open(c).wait().unwrap();
+        let (router, ep) = util::router(Some(3000));
         let cfg = write_config(dir, &format!("[worker]\nstats_interval_ms = 200\n{worker_extra}\n[replay]\ncapacity = {CAPACITY}\nsnapshot_interval_s = 3\nstats_interval_ms = 200\n[replay.limiter]\nerror_buffer = 1e12\n[learner]\ncheckpoint_every = 300\n"));
         let dims = Dims { obs_dim: navrl_policy::Arch::default().zdim(), act_dim: 2 };
         let seen: Arc<Mutex<Seen>> = Default::default();

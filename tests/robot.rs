@@ -20,7 +20,7 @@ use rand::{RngExt, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use util::{free_port, navrl, Proc};
+use util::{navrl, Proc};
 use zenoh::Wait;
 
 const PERIOD: Duration = Duration::from_millis(50);
@@ -130,13 +130,7 @@ struct Harness {
 impl Harness {
     /// A router, the test's robot publishing at 20 Hz, and `navrl robot --ros`.
     fn start(robot_args: &[&str], with_policy_file: bool) -> Harness {
-        let port = free_port();
-        let ep = format!("tcp/127.0.0.1:{port}");
-        let mut c = zenoh::Config::default();
-        c.insert_json5("mode", "\"router\"").unwrap();
-        c.insert_json5("listen/endpoints", &format!("[\"{ep}\"]")).unwrap();
-        c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        let router = zenoh::open(c).wait().unwrap();
+        let (router, ep) = util::router(None);
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         let node = Arc::new(rt.block_on(Node::new(router.clone(), NodeConfig { domain: 0, namespace: "/".into(), name: "test_robot".into(), enclave: "/".into() })).unwrap());
         let pubs = rt.block_on(async { Pubs { scan: node.publisher("/scan", Qos::SENSOR_DATA).await.unwrap(), odom: node.publisher("/odom", Qos::DEFAULT).await.unwrap(), plan: node.publisher("/plan", Qos::DEFAULT).await.unwrap(), tf: node.publisher("/tf", Qos::DEFAULT).await.unwrap() } });

@@ -1,6 +1,7 @@
 //! `navrl train` writes TensorBoard event files under runs/<name>/tb/, and the
 //! `tensorboard` package's own reader (EventAccumulator) finds in them the scalars
 //! with their steps and values, the encoder's gate histogram and the config text.
+//! The new best policy's animation (best.gif) is there too.
 
 mod util;
 
@@ -62,6 +63,9 @@ fn tensorboard_reads_the_learner_scalars_histograms_and_config() {
         assert_eq!(e[1].as_f64().unwrap(), 16.0 * 256.0, "{e}");
         assert!(e[2].as_f64().unwrap() >= 0.0 && e[3].as_f64().unwrap() <= 1.0, "{e}");
     }
+    // The first evaluation is a new best: best.gif, an animation of it.
+    let gif = std::fs::read(dir.path().join("tb/best.gif")).unwrap();
+    assert!(gif.starts_with(b"GIF89a") && gif.len() > 10_000 && gif.len() < 8 << 20, "{} bytes", gif.len());
     let config = j["texts"]["config"][0].as_str().unwrap();
     assert!(config.contains("[ddpg]") && config.contains("latent = 16"), "{config}");
 }

@@ -58,6 +58,8 @@ fn train_on_a_terminal_shows_one_bar_and_no_json() {
             break;
         }
     }
+    // The pane as a person saw it, for looking at after the test.
+    let _ = std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/target/terminal-train.txt"), &mid);
     assert!(mid.contains("joined"), "no log line on the terminal: {mid}");
     assert_eq!(bar_lines(&mid), 1, "one progress bar, no stale copies:\n{mid}");
     let mut end = String::new();

@@ -52,3 +52,16 @@ pub fn evaluate_policy(policy: Policy, scenarios: &[Arc<Scenario>], env: &EnvCon
     let mut c = PolicyController::new(policy);
     evaluate(scenarios, &mut c, env)
 }
+
+/// The first leg of `sc` driven by `policy`, recorded and written as an animated GIF
+/// to `path` (atomically: a viewer never sees half a file).
+pub fn write_animation(policy: Policy, sc: Arc<Scenario>, env: &EnvConfig, path: &std::path::Path) -> anyhow::Result<()> {
+    let mut c = PolicyController::new(policy);
+    let title = format!("{} on {}", c.name(), sc.name);
+    let mut e = Env::new(sc.clone(), EnvConfig { record: true, ..env.clone() });
+    navrl_sim::eval::run_episode(&mut e, &mut c, 0, navrl_sim::eval::episode_seed(0, 0));
+    let rec = e.recording().ok_or_else(|| anyhow::anyhow!("the episode was not recorded"))?;
+    let gif = navrl_sim::render::animate_episode(&sc, &sc.legs[0].guide.points, rec, sc.control_period, &title).map_err(anyhow::Error::msg)?;
+    crate::service::write_atomic(path, &gif)?;
+    Ok(())
+}

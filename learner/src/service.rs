@@ -155,6 +155,26 @@ pub struct LearnerIo {
     pub config_text: String,
 }
 
+/// `best.gif`: the new best policy on the first test leg, drawn on a thread of its own
+/// so that updates go on (one at a time: a best that comes while the last one is still
+/// being drawn waits for the next); a failure is logged, never fatal.
+fn animate_best(policy: &navrl_policy::Policy, io: &LearnerIo, gif: &mut Option<std::thread::JoinHandle<()>>) {
+    if gif.as_ref().is_some_and(|h| !h.is_finished()) {
+        return;
+    }
+    let Some(sc) = io.test_scenarios.first().or(io.val_scenarios.first()).cloned() else { return };
+    let (policy, env, path) = (policy.clone(), io.env.clone(), io.run_dir.join("best.gif"));
+    let spawned = std::thread::Builder::new().name("learner-gif".into()).spawn(move || {
+        if let Err(e) = crate::eval::write_animation(policy, sc, &env, &path) {
+            tracing::warn!("learner: writing {}: {e:#}", path.display());
+        }
+    });
+    match spawned {
+        Ok(h) => *gif = Some(h),
+        Err(e) => tracing::warn!("learner: no thread for best.gif: {e}"),
+    }
+}
+
 /// The learner's TensorBoard file: a failed write is logged and counted, and ends
 /// TensorBoard output (never training: the CSVs stay the record).
 struct Board {
@@ -472,6 +492,7 @@ fn update_loop(
         std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness\n").with_context(|| format!("writing {}", train_csv.display()))?;
     }
     let mut tb = Board::open(&io.run_dir.join("tb"), &io.config_text);
+    let mut gif: Option<std::thread::JoinHandle<()>> = None;
     let mut tb_window = (Instant::now(), env_steps.load(Ordering::Relaxed));
     let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
     let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
@@ -583,6 +604,7 @@ fn update_loop(
                         let b = BestPolicy { val: row.summary.clone(), version: core.version, updates: core.updates, env_steps: steps, bundle: core.policy_bundle() };
                         write_atomic(&best_policy_path(&io.run_dir), &b.to_bundle().to_safetensors())?;
                         *best = Some(b);
+                        animate_best(&policy, io, &mut gif);
                     }
                 } else {
                     *io.shared.last_eval.lock().unwrap() = Some(row);
@@ -594,6 +616,9 @@ fn update_loop(
         }
     }
     save_checkpoint(core, &io.run_dir, cfg.checkpoint_keep)?;
+    if let Some(h) = gif {
+        let _ = h.join();
+    }
     Ok(())
 }
 

@@ -66,6 +66,10 @@ pub struct Recording {
     pub robot: Vec<RobotState>,
     pub movers: Vec<Vec<Vec2>>,
     pub collision: Option<Vec2>,
+    /// The scan and the carrot the controller was given after each step (one fewer
+    /// than `robot`: none for the start).
+    pub scans: Vec<LaserScan>,
+    pub carrots: Vec<Vec2>,
 }
 
 pub struct Env {
@@ -186,6 +190,8 @@ impl Env {
             robot: vec![self.robot],
             movers: self.movers.iter().map(|m| vec![m.pos]).collect(),
             collision: None,
+            scans: vec![],
+            carrots: vec![],
         });
         self.clearance = self.body_clearance(start);
         self.scan_now();
@@ -380,6 +386,13 @@ impl Env {
             rec.collision = collided;
         }
         self.scan_now();
+        if self.recording.is_some() {
+            let carrot = self.carrot(self.cfg.lookahead);
+            if let Some(rec) = &mut self.recording {
+                rec.scans.push(self.scan.clone());
+                rec.carrots.push(carrot);
+            }
+        }
         StepResult { reward, terms, outcome }
     }
 
@@ -458,7 +471,7 @@ impl Env {
 
     /// Heap bytes this environment owns (the scenario is shared and counted apart).
     pub fn memory_bytes(&self) -> usize {
-        let rec = self.recording.as_ref().map(|r| r.robot.capacity() * 20 + r.movers.iter().map(|t| t.capacity() * 8).sum::<usize>()).unwrap_or(0);
+        let rec = self.recording.as_ref().map(|r| r.robot.capacity() * 20 + r.movers.iter().map(|t| t.capacity() * 8).sum::<usize>() + r.scans.iter().map(|x| x.ranges.capacity() * 4 + 48).sum::<usize>() + r.carrots.capacity() * 8).unwrap_or(0);
         std::mem::size_of::<Env>()
             + self.scan.ranges.capacity() * 4 * 2
             + self.movers.capacity() * (std::mem::size_of::<Mover>() + 64)

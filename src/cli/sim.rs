@@ -24,7 +24,7 @@ enum What {
         #[arg(long, default_value_t = 20)]
         scenarios: usize,
     },
-    /// Renders one episode of a non-learning controller to SVG and PNG.
+    /// Renders one episode of a non-learning controller to SVG and PNG (and a GIF).
     Render {
         /// World file; a generated scenario of `--split` when absent.
         #[arg(long)]
@@ -44,6 +44,10 @@ enum What {
         /// Output path without extension: writes .svg and .png.
         #[arg(long, default_value = "episode")]
         out: PathBuf,
+        /// Also writes the episode as an animated GIF (.gif): lidar rays, units, the
+        /// guide path and the carrot, with time and speed.
+        #[arg(long)]
+        animate: bool,
     },
     /// Runs the simulator as a robot on the network, driven by `navrl robot`.
     Robot(super::simrobot::SimRobotArgs),
@@ -94,7 +98,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             println!("{}", serde_json::Value::Object(json));
             Ok(())
         }
-        What::Render { world, split, index, leg, controller, weights, out } => {
+        What::Render { world, split, index, leg, controller, weights, out, animate } => {
             let sc = match world {
                 Some(p) => navrl_sim::Scenario::load(&p)?,
                 None => navrl_sim::scenario::generate(parse_split(&split)?, index)?,
@@ -113,6 +117,12 @@ pub fn run(a: SimArgs) -> Result<()> {
             let guide = sc.legs[leg % sc.legs.len()].guide.points.clone();
             let svg = navrl_sim::render::render_episode(&sc, leg, &guide, env.recording().unwrap(), Some(&m), &title);
             write_picture(&out, &svg)?;
+            if animate {
+                let gif = navrl_sim::render::animate_episode(&sc, &guide, env.recording().unwrap(), sc.control_period, &title).map_err(anyhow::Error::msg)?;
+                let p = out.with_extension("gif");
+                std::fs::write(&p, &gif).with_context(|| format!("writing {}", p.display()))?;
+                println!("{}: {} KB", p.display(), gif.len() / 1024);
+            }
             println!("{}: {} in {} steps, path {:.1} m", title, m.outcome.name(), m.steps, m.path_length);
             Ok(())
         }

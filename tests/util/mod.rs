@@ -62,6 +62,21 @@ pub fn write_config(dir: &Path, extra: &str) -> PathBuf {
     p
 }
 
+/// A Zenoh router the test holds, on a loopback port of its own, multicast off;
+/// `lease_ms` shortens the transport lease (how fast a dead peer is noticed).
+pub fn router(lease_ms: Option<u64>) -> (zenoh::Session, String) {
+    use zenoh::Wait;
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"router\"").unwrap();
+    c.insert_json5("listen/endpoints", &format!("[\"{ep}\"]")).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    if let Some(ms) = lease_ms {
+        c.insert_json5("transport/link/tx/lease", &ms.to_string()).unwrap();
+    }
+    (zenoh::open(c).wait().unwrap(), ep)
+}
+
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }

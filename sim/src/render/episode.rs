@@ -30,30 +30,53 @@ fn draw_obstacle(svg: &mut Svg, o: &Obstacle, fill: &str, stroke: &str) {
     }
 }
 
-/// Renders an episode: statics, the guide path, units with their trails, the robot's
-/// path coloured by time, start, goal, and the collision point if any.
-pub fn render_episode(sc: &Scenario, leg: usize, guide: &[Vec2], rec: &Recording, metrics: Option<&EpisodeMetrics>, title: &str) -> String {
-    let world = &sc.world;
-    let mut svg = Svg::for_world(world.bounds, 900.0, 56.0);
-    let ms = |svg: &Svg, m: f32| m * svg.scale();
-    for o in &world.obstacles {
-        draw_obstacle(&mut svg, o, OBST, WALL);
+/// Static obstacles and the dashed guide path.
+pub(super) fn draw_statics(svg: &mut Svg, sc: &Scenario, guide: &[Vec2]) {
+    for o in &sc.world.obstacles {
+        draw_obstacle(svg, o, OBST, WALL);
     }
     let g: Vec<(f32, f32)> = guide.iter().map(|p| svg.px(*p)).collect();
     svg.polyline(&g, GUIDE, 2.0, r#"stroke-dasharray="6 4""#);
+}
+
+/// Mover `k` at the end of `trail` (its positions so far), heading along its motion.
+pub(super) fn draw_mover(svg: &mut Svg, sc: &Scenario, k: usize, trail: &[Vec2]) {
+    let (Some(last), Some(spec)) = (trail.last(), sc.movers.get(k)) else { return };
+    match spec.shape {
+        MoverShape::Disc { radius } => {
+            let r = radius * svg.scale();
+            svg.circle(svg.px(*last), r, UNIT, "#bf360c", r#"fill-opacity="0.8""#)
+        }
+        MoverShape::Box { size } => {
+            let heading = if trail.len() >= 2 {
+                let d = *last - trail[trail.len() - 2];
+                d.y.atan2(d.x)
+            } else {
+                0.0
+            };
+            let b = Obstacle::rect(*last, Vec2::new(size[0], size[1]), heading);
+            draw_obstacle(svg, &b, UNIT, "#bf360c");
+        }
+    }
+}
+
+/// The robot's body and a heading tick.
+pub(super) fn draw_robot(svg: &mut Svg, sc: &Scenario, s: &crate::robot::RobotState) {
+    let c = svg.px(Vec2::new(s.x, s.y));
+    svg.circle(c, sc.robot.radius * svg.scale(), "none", ROBOT, r#"stroke-width="2""#);
+    let h = (c.0 + 14.0 * s.theta.cos(), c.1 - 14.0 * s.theta.sin());
+    svg.line(c, h, ROBOT, 2.0, "");
+}
+
+/// Renders an episode: statics, the guide path, units with their trails, the robot's
+/// path coloured by time, start, goal, and the collision point if any.
+pub fn render_episode(sc: &Scenario, leg: usize, guide: &[Vec2], rec: &Recording, metrics: Option<&EpisodeMetrics>, title: &str) -> String {
+    let mut svg = Svg::for_world(sc.world.bounds, 900.0, 56.0);
+    draw_statics(&mut svg, sc, guide);
     for (k, trail) in rec.movers.iter().enumerate() {
         let pts: Vec<(f32, f32)> = trail.iter().map(|p| svg.px(*p)).collect();
         svg.polyline(&pts, UNIT, 1.5, r#"stroke-opacity="0.45""#);
-        if let (Some(last), Some(spec)) = (trail.last(), sc.movers.get(k)) {
-            match spec.shape {
-                MoverShape::Disc { radius } => svg.circle(svg.px(*last), ms(&svg, radius), UNIT, "#bf360c", r#"fill-opacity="0.8""#),
-                MoverShape::Box { size } => {
-                    let heading = if trail.len() >= 2 { let d = *last - trail[trail.len() - 2]; d.y.atan2(d.x) } else { 0.0 };
-                    let b = Obstacle::rect(*last, Vec2::new(size[0], size[1]), heading);
-                    draw_obstacle(&mut svg, &b, UNIT, "#bf360c");
-                }
-            }
-        }
+        draw_mover(&mut svg, sc, k, trail);
     }
     let path: Vec<(f32, f32)> = rec.robot.iter().map(|s| svg.px(Vec2::new(s.x, s.y))).collect();
     // Light halo under the path so it reads over obstacles.
@@ -68,10 +91,7 @@ pub fn render_episode(sc: &Scenario, leg: usize, guide: &[Vec2], rec: &Recording
         svg.text((c.0 + 9.0, c.1 - 7.0), 11.0, "start", "#b71c1c", &format!("{}", k + 1));
     }
     if let Some(last) = rec.robot.last() {
-        let c = svg.px(Vec2::new(last.x, last.y));
-        svg.circle(c, ms(&svg, sc.robot.radius), "none", ROBOT, r#"stroke-width="2""#);
-        let h = (c.0 + 14.0 * last.theta.cos(), c.1 - 14.0 * last.theta.sin());
-        svg.line(c, h, ROBOT, 2.0, "");
+        draw_robot(&mut svg, sc, last);
     }
     if let Some(p) = rec.collision {
         let (x, y) = svg.px(p);

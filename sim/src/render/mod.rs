@@ -3,14 +3,17 @@
 //!
 //! - `svg`: a small SVG writer with a world-to-pixel transform.
 //! - `episode`: one episode on its map.
+//! - `animate`: one episode as an animated GIF.
 //! - `chart`: line charts.
 //! - `png`: SVG to PNG with resvg and a bundled DejaVu Sans.
 
+pub mod animate;
 pub mod chart;
 pub mod episode;
 pub mod png;
 pub mod svg;
 
+pub use animate::animate_episode;
 pub use chart::{line_chart, Series};
 pub use episode::render_episode;
 pub use png::svg_to_png;
