@@ -7,7 +7,8 @@
 //! id; and what it must let through: a worker's own transitions, weights reaching
 //! workers, the learner's sample requests. Then a real learner and worker train
 //! through it, each with its own credentials: everything the worker produced is
-//! acknowledged, and it drives on the learner's signed weights.
+//! acknowledged, and it drives on the learner's signed weights; `navrl status` with
+//! the read-only monitor user sees them.
 
 mod util;
 
@@ -36,7 +37,7 @@ fn certs(dir: &Path) {
 fn the_secure_router_refuses_what_each_role_must_not_do() {
     let dir = tempfile::tempdir().unwrap();
     certs(dir.path());
-    std::fs::write(dir.path().join("credentials.txt"), "w1:pw1-test\nw2:pw2-test\nlearner:pl-test\n").unwrap();
+    std::fs::write(dir.path().join("credentials.txt"), "w1:pw1-test\nw2:pw2-test\nlearner:pl-test\nmonitor:pm-test\n").unwrap();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let ep = format!("tls/127.0.0.1:{}", free_port());
     let mut router = navrl();
@@ -79,8 +80,23 @@ fn the_secure_router_refuses_what_each_role_must_not_do() {
     let w = worker.json("role", "worker");
     assert_eq!(w["acknowledged"], w["produced"], "everything the worker produced was stored: {w}");
     assert!(w["policy_version"].as_u64().unwrap() > 0, "the worker drove on the learner's signed weights: {w}");
+    // `navrl status` with the read-only monitor user sees the roles and their figures.
+    let out = navrl()
+        .current_dir(dir.path())
+        .env("NAVRL_ZENOH_USER", "monitor")
+        .env("NAVRL_ZENOH_PASSWORD", "pm-test")
+        .args(["status", "--json", "--seconds", "3", "--run", "acl", "--connect", &ep])
+        .arg("--zenoh-config")
+        .arg(&client)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let st: serde_json::Value = serde_json::from_str(String::from_utf8_lossy(&out.stdout).lines().last().unwrap_or("")).unwrap();
+    let alive = |role: &str| st["roles"].as_array().unwrap().iter().any(|r| r["role"] == role && r["alive"] == true);
+    assert!(alive("replay") && alive("learner"), "{st}");
+    assert!(st["learner"][0]["updates"].as_u64().is_some_and(|u| u > 0) && st["replay"][0]["inserted"].as_u64().is_some_and(|n| n > 0), "{st}");
     // The learner works through what was stored before it is stopped.
-    std::thread::sleep(Duration::from_secs(3));
+    std::thread::sleep(Duration::from_secs(1));
     learner.signal(libc::SIGTERM);
     assert!(learner.finish(Duration::from_secs(30)).success());
     assert!(learner.json("role", "learner")["updates"].as_u64().unwrap() > 0);

@@ -254,6 +254,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     std::fs::create_dir_all(io.run_dir.join("checkpoints")).with_context(|| format!("creating {}", io.run_dir.display()))?;
     let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).await.map_err(z)?;
     let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
+    let presence = navrl_proto::Presence::now();
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
@@ -353,7 +354,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                 }
             }
             _ = stats_tick.tick() => {
-                let _ = stats_pub.put(encode(&Stats::Learner(last.clone()))).await;
+                let _ = stats_pub.put(encode(&Stats::Learner(LearnerStats { presence: presence.clone(), ..last.clone() }))).await;
             }
         }
     }
@@ -575,7 +576,7 @@ fn update_loop(
             good = core.good_state();
             io.shared.version.store(core.version, Ordering::Relaxed);
             let eval = io.shared.last_eval.lock().unwrap().as_ref().map(|r| (r.summary.success_rate, r.env_steps)).unwrap_or((0.0, 0));
-            let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1, rollbacks: io.shared.rollbacks.load(Ordering::Relaxed) };
+            let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1, rollbacks: io.shared.rollbacks.load(Ordering::Relaxed), presence: Default::default() };
             if weights.blocking_send((bundle, Some(ls))).is_err() {
                 break;
             }

@@ -254,6 +254,7 @@ pub struct ReplayStats {
     pub durability_error: String,
     pub snapshot_failures: u64,
     pub retired_origins: u64,
+    pub presence: Presence,
 }
 
 /// Bookkeeping of one origin at the replay server.
@@ -284,6 +285,27 @@ pub struct Refusal {
     pub reason: String,
 }
 
+/// Where a role runs and since when: `navrl status` shows it.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode, serde::Serialize)]
+pub struct Presence {
+    pub host: String,
+    /// The role's start, in milliseconds since the Unix epoch.
+    pub started_ms: u64,
+}
+
+impl Presence {
+    /// This host, starting now.
+    pub fn now() -> Presence {
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").or_else(|_| std::env::var("HOSTNAME")).unwrap_or_default();
+        let host: String = host.trim().chars().filter(|c| c.is_ascii_graphic()).take(PRESENCE_HOST_MAX).collect();
+        let started_ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64);
+        Presence { host: if host.is_empty() { "unknown".into() } else { host }, started_ms }
+    }
+}
+
+/// Longest host name a presence carries.
+pub const PRESENCE_HOST_MAX: usize = 253;
+
 /// Learner progress.
 #[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
 pub struct LearnerStats {
@@ -298,6 +320,7 @@ pub struct LearnerStats {
     pub eval_env_steps: u64,
     /// Updates rolled back for a non-finite loss or weight.
     pub rollbacks: u64,
+    pub presence: Presence,
 }
 
 /// Rollout worker progress.
@@ -324,6 +347,7 @@ pub struct WorkerStats {
     pub success_rate: f32,
     pub mean_return: f32,
     pub steps_per_s: f32,
+    pub presence: Presence,
 }
 
 /// The on-robot inference worker (`navrl robot`).
@@ -349,6 +373,7 @@ pub struct RobotStats {
     pub weights_refused: u64,
     /// Per input topic: received = accepted + refused.
     pub inputs: Vec<InputCounts>,
+    pub presence: Presence,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Encode, Decode, serde::Serialize)]
@@ -370,11 +395,22 @@ pub enum Stats {
 impl Message for Stats {
     const KIND: Kind = Kind::Stats;
     fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
-        match self {
-            Stats::Worker(w) => check_id("worker", &w.worker),
-            Stats::Robot(r) => check_id("robot", &r.robot),
-            _ => Ok(()),
+        let presence = match self {
+            Stats::Worker(w) => {
+                check_id("worker", &w.worker)?;
+                &w.presence
+            }
+            Stats::Robot(r) => {
+                check_id("robot", &r.robot)?;
+                &r.presence
+            }
+            Stats::Replay(r) => &r.presence,
+            Stats::Learner(l) => &l.presence,
+        };
+        if presence.host.len() > PRESENCE_HOST_MAX || presence.host.chars().any(|c| !c.is_ascii_graphic()) {
+            return Err(ProtoError::Invalid { field: "presence.host", reason: format!("not a host name ({} bytes)", presence.host.len()) });
         }
+        Ok(())
     }
 }
 

@@ -218,6 +218,9 @@ fn snapshot_result(state: &mut ReplayState, r: Result<Result<(), crate::persist:
 }
 
 async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, st: &ReplayStats, tx: &Option<watch::Sender<ReplayStats>>) {
+    static PRESENCE: std::sync::OnceLock<navrl_proto::Presence> = std::sync::OnceLock::new();
+    let mut st = st.clone();
+    st.presence = PRESENCE.get_or_init(navrl_proto::Presence::now).clone();
     if let Err(e) = p.put(encode(&Stats::Replay(st.clone()))).await {
         tracing::debug!("replay: stats publish failed: {e}");
     }

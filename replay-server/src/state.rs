@@ -540,6 +540,8 @@ impl ReplayState {
             durability_error: self.durability_error().unwrap_or_default(),
             snapshot_failures: self.snapshot_failures,
             retired_origins: self.origins.retired.len() as u64,
+            // Filled in where the stats are published.
+            presence: Default::default(),
         }
     }
 

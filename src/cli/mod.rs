@@ -11,6 +11,7 @@ mod report;
 mod robot;
 mod roles;
 mod sim;
+mod status;
 mod simrobot;
 mod train;
 
@@ -45,8 +46,10 @@ enum Cmd {
     Bench(bench::BenchArgs),
     /// Simulator tools: generate scenarios, render episodes, difficulty floors.
     Sim(sim::SimArgs),
-    /// Probes of a running cluster (what its access control refuses).
+    /// Probes of a running cluster (what its access control refuses), and fuzzing.
     Chaos(chaos::ChaosArgs),
+    /// A live, read-only view of a running cluster (or one JSON snapshot).
+    Status(status::StatusArgs),
     /// Makes a weights signing key (FILE, mode 0600) and its public half (FILE.pub).
     Keygen {
         /// Where the key goes; an existing key is read, not replaced.
@@ -95,6 +98,7 @@ pub fn run() -> ExitCode {
         Cmd::Sim(a) => sim::run(a),
         Cmd::Keygen { file } => keygen(&file),
         Cmd::Chaos(a) => chaos::run(a),
+        Cmd::Status(a) => status::run(a),
     };
     match res {
         Ok(()) => ExitCode::SUCCESS,
