@@ -6,7 +6,7 @@ mod util;
 
 use std::process::Command;
 use std::time::{Duration, Instant};
-use util::{free_port, navrl, write_config, Proc};
+use util::{navrl, write_config, Proc};
 
 fn status_json(endpoint: &str) -> serde_json::Value {
     let out = navrl().args(["status", "--connect", endpoint, "--run", "stat", "--json", "--seconds", "3"]).output().unwrap();
@@ -19,17 +19,7 @@ fn status_json(endpoint: &str) -> serde_json::Value {
 fn status_shows_every_role_of_a_running_cluster() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = write_config(dir.path(), "");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let mut server = navrl();
-    server.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0", "--roles", "replay,learner", "--name", "stat"]);
-    server.arg("--config").arg(&cfg).arg("--runs-dir").arg(dir.path()).arg("--listen").arg(&endpoint);
-    let mut server = Proc::start(server);
-    let public = dir.path().join("stat/weights.key.pub");
-    let t = Instant::now();
-    while !public.exists() {
-        assert!(t.elapsed() < Duration::from_secs(30), "the learner wrote no public key");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let (mut server, endpoint, public) = util::replay_and_learner(dir.path(), &cfg, "stat");
     let mut w = navrl();
     w.args(["worker", "--id", "w0", "--run", "stat"]).arg("--config").arg(&cfg).arg("--connect").arg(&endpoint).arg("--weights-public-key").arg(&public);
     let mut worker = Proc::start(w);

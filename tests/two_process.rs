@@ -6,7 +6,7 @@
 mod util;
 
 use std::time::{Duration, Instant};
-use util::{free_port, navrl, write_config, Proc};
+use util::{navrl, write_config, Proc};
 
 fn origin<'a>(stopped: &'a serde_json::Value, epoch: u64) -> &'a serde_json::Value {
     stopped["replay"]["origins"].as_array().unwrap().iter().find(|o| o["epoch"] == epoch).unwrap_or_else(|| panic!("no origin with epoch {epoch}: {stopped}"))
@@ -17,20 +17,7 @@ fn replay_and_learner_with_workers_in_another_process() {
     let t0 = Instant::now();
     let dir = tempfile::tempdir().unwrap();
     let cfg = write_config(dir.path(), "");
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-
-    let mut server = navrl();
-    server.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0", "--roles", "replay,learner", "--name", "twoproc"]);
-    server.arg("--config").arg(&cfg).arg("--runs-dir").arg(dir.path()).arg("--listen").arg(&endpoint);
-    let mut server = Proc::start(server);
-
-    // The learner's public key, written beside its signing key when it starts.
-    let public = dir.path().join("twoproc/weights.key.pub");
-    let t = Instant::now();
-    while !public.exists() {
-        assert!(t.elapsed() < Duration::from_secs(30), "the learner wrote no public key");
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let (mut server, endpoint, public) = util::replay_and_learner(dir.path(), &cfg, "twoproc");
     let worker = |steps: &str| {
         let mut w = navrl();
         w.args(["worker", "--id", "w0", "--run", "twoproc", "--max-env-steps", steps]).arg("--config").arg(&cfg).arg("--connect").arg(&endpoint).arg("--weights-public-key").arg(&public);

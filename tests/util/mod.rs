@@ -62,6 +62,25 @@ pub fn write_config(dir: &Path, extra: &str) -> PathBuf {
     p
 }
 
+/// The server half of the two-process cluster: `navrl train --roles replay,learner`
+/// listening on a loopback endpoint of its own, as run `name` under `dir`. Returns it
+/// with the endpoint and the learner's public key (waited for: workers need it).
+pub fn replay_and_learner(dir: &Path, cfg: &Path, name: &str) -> (Proc, String, PathBuf) {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let mut server = navrl();
+    server.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0", "--roles", "replay,learner", "--name", name]);
+    server.arg("--config").arg(cfg).arg("--runs-dir").arg(dir).arg("--listen").arg(&endpoint);
+    let server = Proc::start(server);
+    // The learner's public key, written beside its signing key when it starts.
+    let public = dir.join(name).join("weights.key.pub");
+    let t = Instant::now();
+    while !public.exists() {
+        assert!(t.elapsed() < Duration::from_secs(30), "the learner wrote no public key");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    (server, endpoint, public)
+}
+
 /// A Zenoh router the test holds, on a loopback port of its own, multicast off;
 /// `lease_ms` shortens the transport lease (how fast a dead peer is noticed).
 pub fn router(lease_ms: Option<u64>) -> (zenoh::Session, String) {
