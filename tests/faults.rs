@@ -129,6 +129,13 @@ impl Cluster {
         Proc::start(c)
     }
 
+    /// Workers w1 and w2, unbounded, once both have seen transitions acknowledged.
+    fn two_producing_workers(&self) -> [Proc; 2] {
+        let workers = [self.worker("w1", 0), self.worker("w2", 0)];
+        self.wait("both workers acknowledged", Duration::from_secs(60), |s| s.workers.values().filter(|w| w.acknowledged > 0).count() == 2);
+        workers
+    }
+
     fn wait(&self, what: &str, timeout: Duration, f: impl Fn(&Seen) -> bool) {
         let t0 = Instant::now();
         while !f(&self.seen.lock().unwrap()) {
@@ -167,8 +174,7 @@ fn replay_kills(t: &mut Table) {
     let dir = tempfile::tempdir().unwrap();
     let c = Cluster::new(dir.path(), "");
     let mut replay = c.replay();
-    let mut workers = [c.worker("w1", 0), c.worker("w2", 0)];
-    c.wait("both workers acknowledged", Duration::from_secs(60), |s| s.workers.values().filter(|w| w.acknowledged > 0).count() == 2);
+    let mut workers = c.two_producing_workers();
     let mut lost = 0u64;
     for k in 0..rounds() {
         std::thread::sleep(Duration::from_millis(900));
@@ -268,8 +274,7 @@ fn partition(t: &mut Table) {
     let dir = tempfile::tempdir().unwrap();
     let c = Cluster::new(dir.path(), "buffer_limit = 30000");
     let mut replay = c.replay();
-    let mut workers = [c.worker("w1", 0), c.worker("w2", 0)];
-    c.wait("both workers acknowledged", Duration::from_secs(60), |s| s.workers.values().filter(|w| w.acknowledged > 0).count() == 2);
+    let mut workers = c.two_producing_workers();
     replay.signal(libc::SIGSTOP);
     let t0 = Instant::now();
     c.wait("both buffers full", Duration::from_secs(30), |s| s.workers.values().all(|w| w.buffered >= 30_000));

@@ -187,10 +187,7 @@ fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, share
         stops: c.stops.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
         weights_refused: c.weights_refused,
         inputs,
-        presence: {
-            static P: std::sync::OnceLock<navrl_proto::Presence> = std::sync::OnceLock::new();
-            P.get_or_init(navrl_proto::Presence::now).clone()
-        },
+        presence: navrl_proto::Presence::of_process(),
     }
 }
 

@@ -254,7 +254,6 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     std::fs::create_dir_all(io.run_dir.join("checkpoints")).with_context(|| format!("creating {}", io.run_dir.display()))?;
     let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).await.map_err(z)?;
     let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
-    let presence = navrl_proto::Presence::now();
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
@@ -354,7 +353,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                 }
             }
             _ = stats_tick.tick() => {
-                let _ = stats_pub.put(encode(&Stats::Learner(LearnerStats { presence: presence.clone(), ..last.clone() }))).await;
+                let _ = stats_pub.put(encode(&Stats::Learner(LearnerStats { presence: navrl_proto::Presence::of_process(), ..last.clone() }))).await;
             }
         }
     }

@@ -110,8 +110,8 @@ impl EventWriter {
     /// which TensorBoard reads as the same run.
     pub fn create(dir: &Path) -> std::io::Result<EventWriter> {
         std::fs::create_dir_all(dir)?;
-        let host = std::fs::read_to_string("/etc/hostname").map(|h| h.trim().to_string()).unwrap_or_default();
-        let host: String = host.chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-').collect();
+        // A file name: only the host name's safe characters.
+        let host: String = navrl_proto::Presence::of_process().host.chars().filter(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '.')).collect();
         let t = now();
         let path = dir.join(format!("events.out.tfevents.{}.{}.{}", t as u64, if host.is_empty() { "navrl" } else { &host }, std::process::id()));
         let file = std::io::BufWriter::new(std::fs::OpenOptions::new().create_new(true).write(true).open(&path)?);

@@ -42,9 +42,6 @@ impl Keys {
     pub fn stats(&self, role: &str, id: &str) -> String {
         format!("navrl/{}/stats/{role}/{id}", self.run)
     }
-    pub fn stats_all(&self) -> String {
-        format!("navrl/{}/stats/**", self.run)
-    }
     pub fn alive(&self, role: &str, id: &str) -> String {
         format!("navrl/{}/alive/{role}/{id}", self.run)
     }

@@ -289,17 +289,22 @@ pub struct Refusal {
 #[derive(Clone, Debug, Default, PartialEq, Encode, Decode, serde::Serialize)]
 pub struct Presence {
     pub host: String,
-    /// The role's start, in milliseconds since the Unix epoch.
+    /// When the process running the role started, in milliseconds since the Unix epoch.
     pub started_ms: u64,
 }
 
 impl Presence {
-    /// This host, starting now.
-    pub fn now() -> Presence {
-        let host = std::fs::read_to_string("/proc/sys/kernel/hostname").or_else(|_| std::env::var("HOSTNAME")).unwrap_or_default();
-        let host: String = host.trim().chars().filter(|c| c.is_ascii_graphic()).take(PRESENCE_HOST_MAX).collect();
-        let started_ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64);
-        Presence { host: if host.is_empty() { "unknown".into() } else { host }, started_ms }
+    /// This process's host and start: the start is the first call, which navrl's
+    /// `main` makes before anything else.
+    pub fn of_process() -> Presence {
+        static P: std::sync::OnceLock<Presence> = std::sync::OnceLock::new();
+        P.get_or_init(|| {
+            let host = std::fs::read_to_string("/proc/sys/kernel/hostname").or_else(|_| std::env::var("HOSTNAME")).unwrap_or_default();
+            let host: String = host.trim().chars().filter(|c| c.is_ascii_graphic()).take(PRESENCE_HOST_MAX).collect();
+            let started_ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64);
+            Presence { host: if host.is_empty() { "unknown".into() } else { host }, started_ms }
+        })
+        .clone()
     }
 }
 

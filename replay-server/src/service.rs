@@ -153,7 +153,7 @@ pub async fn run(
                 }
                 let st = state.stats();
                 was_accepting = st.accepting;
-                publish_stats(&stats_pub, &st, &stats_tx).await;
+                publish_stats(&stats_pub, st, &stats_tx).await;
             }
             _ = snap_tick.tick() => {
                 if snap_job.as_ref().is_some_and(|j| !j.is_finished()) {
@@ -171,7 +171,7 @@ pub async fn run(
         // Flow control flips are published at once, not at the next tick.
         if state.accepting() != was_accepting {
             was_accepting = state.accepting();
-            publish_stats(&stats_pub, &state.stats(), &stats_tx).await;
+            publish_stats(&stats_pub, state.stats(), &stats_tx).await;
         }
     }
 
@@ -194,7 +194,7 @@ pub async fn run(
     }
     let _ = state.sync();
     let st = state.stats();
-    publish_stats(&stats_pub, &st, &stats_tx).await;
+    publish_stats(&stats_pub, st.clone(), &stats_tx).await;
     Ok(st)
 }
 
@@ -217,15 +217,14 @@ fn snapshot_result(state: &mut ReplayState, r: Result<Result<(), crate::persist:
     }
 }
 
-async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, st: &ReplayStats, tx: &Option<watch::Sender<ReplayStats>>) {
-    static PRESENCE: std::sync::OnceLock<navrl_proto::Presence> = std::sync::OnceLock::new();
-    let mut st = st.clone();
-    st.presence = PRESENCE.get_or_init(navrl_proto::Presence::now).clone();
-    if let Err(e) = p.put(encode(&Stats::Replay(st.clone()))).await {
+async fn publish_stats(p: &zenoh::pubsub::Publisher<'_>, mut st: ReplayStats, tx: &Option<watch::Sender<ReplayStats>>) {
+    st.presence = navrl_proto::Presence::of_process();
+    let st = Stats::Replay(st);
+    if let Err(e) = p.put(encode(&st)).await {
         tracing::debug!("replay: stats publish failed: {e}");
     }
-    if let Some(tx) = tx {
-        let _ = tx.send(st.clone());
+    if let (Some(tx), Stats::Replay(st)) = (tx, st) {
+        let _ = tx.send(st);
     }
 }
 

@@ -386,14 +386,8 @@ fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64,
         success_rate: f32::from_bits(ctl.success_bits.load(Ordering::Relaxed) as u32),
         mean_return: f32::from_bits(ctl.return_bits.load(Ordering::Relaxed) as u32),
         steps_per_s: (steps as f64 / t0.elapsed().as_secs_f64().max(1e-3)) as f32,
-        presence: presence().clone(),
+        presence: navrl_proto::Presence::of_process(),
     }
-}
-
-/// This worker process's host and start.
-fn presence() -> &'static navrl_proto::Presence {
-    static P: std::sync::OnceLock<navrl_proto::Presence> = std::sync::OnceLock::new();
-    P.get_or_init(navrl_proto::Presence::now)
 }
 
 /// The environment thread.

@@ -85,6 +85,8 @@ fn panics_are_failures() {
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
+    // Anchors the process start that every role's stats report.
+    let _ = navrl_proto::Presence::of_process();
     init_tracing(&cli.log);
     panics_are_failures();
     let res = match cli.cmd {

@@ -98,10 +98,6 @@ fn presence(s: &Stats) -> &navrl_proto::Presence {
     }
 }
 
-fn unix_ms() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
-}
-
 fn round(x: f64, places: i32) -> f64 {
     let f = 10f64.powi(places);
     (x * f).round() / f
@@ -109,7 +105,7 @@ fn round(x: f64, places: i32) -> f64 {
 
 /// The snapshot: the same figures the live view draws.
 fn snapshot(run: &str, roles: &Roles) -> Value {
-    let now_ms = unix_ms();
+    let now_ms = super::common::now_epoch();
     let mut out = json!({"run": run, "roles": [], "workers": [], "replay": [], "learner": [], "robots": []});
     for ((role, id), e) in roles {
         let p = e.stats.as_ref().map(presence);
