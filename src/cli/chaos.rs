@@ -121,13 +121,18 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     });
     let q = q.await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
     settle().await;
-    let replies = learner.get(keys.sample()).payload(encode(&navrl_proto::SampleRequest { batch: 1, table: navrl_proto::TableKind::Uniform, seed: None, wait_for_inserted: 0 })).timeout(Duration::from_secs(3)).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    // A positive control too: asked again until the replay server answers (its table
+    // may still be empty at the first ask), every answer kept for the forged check.
     let mut answers = vec![];
-    while let Ok(r) = replies.recv_async().await {
-        answers.push(match r.result() {
-            Ok(s) => s.payload().to_bytes().into_owned(),
-            Err(e) => e.payload().to_bytes().into_owned(),
-        });
+    let t = std::time::Instant::now();
+    while !answers.iter().any(|a: &Vec<u8>| a.as_slice() != b"forged sample") && t.elapsed() < Duration::from_secs(10) {
+        let replies = learner.get(keys.sample()).payload(encode(&navrl_proto::SampleRequest { batch: 1, table: navrl_proto::TableKind::Uniform, seed: None, wait_for_inserted: 0 })).timeout(Duration::from_secs(3)).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+        while let Ok(r) = replies.recv_async().await {
+            answers.push(match r.result() {
+                Ok(s) => s.payload().to_bytes().into_owned(),
+                Err(e) => e.payload().to_bytes().into_owned(),
+            });
+        }
     }
     drop(q);
     settle().await;
@@ -142,7 +147,7 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     check("a worker's weights reach the learner", false, has(&at_learner_weights, b"forged weights"));
     check("a worker's replay stats reach the learner", false, has(&at_learner_stats, b"forged stats"));
     check("a worker's sample reply reaches the learner", false, answers.iter().any(|a| a.as_slice() == b"forged sample"));
-    check("the replay server answers the learner's sample request", true, !answers.is_empty());
+    check("the replay server answers the learner's sample request", true, answers.iter().any(|a| a.as_slice() != b"forged sample"));
     // (Its own puts under that key reach its own subscriber inside its session.)
     check("another worker's transitions reach a worker", false, has(&at_worker_theirs, b"their transitions"));
     check("the learner's weights reach a worker", true, has(&at_worker_weights, b"the learner's weights"));
