@@ -313,9 +313,13 @@ fn hostile(t: &mut Table) {
     let captured: Arc<Mutex<Option<Vec<u8>>>> = Default::default();
     let cap = captured.clone();
     let csub = c.router.declare_subscriber(keys.weights()).callback(move |s| *cap.lock().unwrap() = Some(s.payload().to_bytes().into_owned())).wait().unwrap();
-    std::thread::sleep(Duration::from_millis(500));
+    // The learner publishes every 50 updates, and the rate limiter can hold it a while.
+    let t0 = Instant::now();
+    while captured.lock().unwrap().is_none() && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(100));
+    }
     drop(csub);
-    let real_weights = captured.lock().unwrap().clone().expect("the learner's weights");
+    let real_weights = captured.lock().unwrap().clone().expect("the learner's weights within 30 s");
     let mut unsigned = navrl_learner::core::bundle_to_weights(RUN, &navrl_learner::core::LearnerCore::new(Default::default(), Default::default(), Default::default(), 1).policy_bundle());
     unsigned.version = u64::MAX;
     let unsigned = encode(&unsigned);
