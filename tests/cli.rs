@@ -32,6 +32,29 @@ fn benches_end_with_a_json_line() {
     assert!(j["ingest_transitions_per_s"].as_f64().unwrap() > 0.0 && j["sample_batches_per_s"].as_f64().unwrap() > 0.0 && j["sample_p99_ms"].as_f64().is_some());
 }
 
+/// Every controller of the CSV ran the same episodes: per set, the same (scenario,
+/// leg, seed, start pose) in the same order.
+fn assert_identical_episodes(csv: &str, controllers: usize) {
+    use std::collections::BTreeMap;
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| head.iter().position(|h| *h == n).unwrap_or_else(|| panic!("no column {n}"));
+    let key = ["scenario", "leg", "seed", "start_x", "start_y", "start_heading"].map(col);
+    let mut by: BTreeMap<(String, String), Vec<Vec<String>>> = BTreeMap::new();
+    for l in lines {
+        let r: Vec<&str> = l.split(',').collect();
+        by.entry((r[col("set")].to_string(), r[col("controller")].to_string())).or_default().push(key.iter().map(|&i| r[i].to_string()).collect());
+    }
+    let sets: std::collections::BTreeSet<&String> = by.keys().map(|k| &k.0).collect();
+    for set in sets {
+        let runs: Vec<&Vec<Vec<String>>> = by.iter().filter(|(k, _)| &k.0 == set).map(|(_, v)| v).collect();
+        assert_eq!(runs.len(), controllers, "set {set}: {} controllers", runs.len());
+        assert!(runs.iter().all(|r| *r == runs[0]), "set {set}: the controllers ran different episodes");
+        let seeds: std::collections::BTreeSet<&String> = runs[0].iter().map(|k| &k[2]).collect();
+        assert_eq!(seeds.len(), runs[0].len(), "set {set}: every episode has its own seed");
+    }
+}
+
 #[test]
 fn train_tiny_then_eval_and_resume() {
     let dir = tempfile::tempdir().unwrap();
@@ -48,8 +71,16 @@ fn train_tiny_then_eval_and_resume() {
     for f in ["config.toml", "policy.safetensors", "summary.md", "summary.json", "eval_final.csv", "episode.png", "episode.svg", "checkpoints/latest.safetensors"] {
         assert!(run.join(f).exists(), "missing {f}");
     }
-    let out = run_ok(&["eval", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--scenarios", "1"]);
-    assert!(out.contains("| dwa |") && out.contains("navrl-full"), "{out}");
+    // Two different policies, DWA and the floor on identical episodes: a split and a world, two seeds.
+    let csv = dir.path().join("episodes.csv");
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/policies/navrl-full.safetensors");
+    let world = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/robot-test.yaml");
+    let out = run_ok(&["eval", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--weights", shipped, "--dwa", "--floor", "--scenarios", "1", "--seeds", "2", "--world", world, "--csv", csv.to_str().unwrap()]);
+    assert!(out.contains("| dwa |") && out.contains("| tiny/policy |") && out.contains("| navrl-full |") && out.contains("| carrot-follower |"), "{out}");
+    let j = last_json(&out);
+    assert_eq!(j["sets"]["test"]["dwa"]["episodes"], 24, "{j}");
+    assert_eq!(j["sets"]["robot-test"]["random"]["episodes"], 4, "{j}");
+    assert_identical_episodes(&std::fs::read_to_string(&csv).unwrap(), 6);
     // The trained policy's episode, animated.
     let ep = dir.path().join("ep");
     run_ok(&["sim", "render", "--animate", "--weights", run.join("policy.safetensors").to_str().unwrap(), "--out", ep.to_str().unwrap()]);

@@ -153,18 +153,18 @@ impl ControlLoop {
 
     /// One decision for the scan just taken.
     fn decide(&mut self, pose: Tf2, velocity: [f32; 2], goal: Option<[f32; 2]>, reset: bool) -> Result<(f32, f32), Stop> {
-        let goal = match goal {
-            Some(g) => g,
+        let (goal, target) = match goal {
+            Some(g) => (g, g),
             None => {
                 let f = self.follower.as_mut().expect("Ros decisions have a follower");
                 let g = f.carrot(pose, &self.scan, self.cfg.lookahead, self.cfg.radius + 0.05);
                 if f.distance_to_target(pose) <= self.cfg.goal_tolerance {
                     return Err(Stop::GoalReached);
                 }
-                g
+                (g, f.target())
             }
         };
-        let o = Observation { pose: [pose.x as f32, pose.y as f32, pose.yaw as f32], velocity, goal, scan: &self.scan, reset };
+        let o = Observation { pose: [pose.x as f32, pose.y as f32, pose.yaw as f32], velocity, goal, target, scan: &self.scan, reset };
         self.controller.decide(&o)
     }
 
@@ -173,6 +173,9 @@ impl ControlLoop {
         let period = self.cfg.period();
         while !stop.load(Ordering::Relaxed) {
             if let Some(p) = installer.take() {
+                if self.mode == Mode::Native && p.arch.obs.goal == navrl_policy::obs::GoalInput::Target {
+                    tracing::warn!("robot: policy v{} reads the final target (arch.obs.goal = target), which the native transport does not carry: it is given the carrot; use --ros for a plan with a target", p.version);
+                }
                 health.version.store(p.version, Ordering::Release);
                 if let Some(old) = self.controller.set_policy(p) {
                     installer.retire(old);

@@ -89,6 +89,8 @@ pub struct Observation<'a> {
     pub velocity: [f32; 2],
     /// The local goal (the carrot).
     pub goal: [f32; 2],
+    /// The plan's final target (the carrot where the transport carries no target).
+    pub target: [f32; 2],
     pub scan: &'a Scan,
     /// Episode boundary: forget the history.
     pub reset: bool,
@@ -146,7 +148,7 @@ impl Controller {
         };
         let sc = o.scan;
         let scan = ScanView { angle_min: sc.angle_min, angle_increment: sc.angle_increment, range_min: sc.range_min, range_max: sc.range_max, ranges: &sc.ranges };
-        let inp = ObsInput { pose: o.pose, velocity: o.velocity, goal: o.goal, scan, prev_action: self.prev_action };
+        let inp = ObsInput { pose: o.pose, velocity: o.velocity, goal: o.goal, target: o.target, scan, prev_action: self.prev_action };
         raw_state(&policy.arch.obs, &inp, &mut self.s);
         self.stack.push(&self.s, &mut self.z);
         let a = policy.decide(&self.z, self.prev_action);
@@ -230,7 +232,7 @@ mod tests {
     }
 
     fn obs(s: &Scan) -> Observation<'_> {
-        Observation { pose: [1.0, 1.0, 0.0], velocity: [0.3, 0.0], goal: [5.0, 1.0], scan: s, reset: false }
+        Observation { pose: [1.0, 1.0, 0.0], velocity: [0.3, 0.0], goal: [5.0, 1.0], target: [5.0, 1.0], scan: s, reset: false }
     }
 
     #[test]

@@ -39,6 +39,10 @@ impl Follower {
         [c.x, c.y]
     }
 
+    pub fn target(&self) -> [f32; 2] {
+        [self.target.x, self.target.y]
+    }
+
     pub fn distance_to_target(&self, pose: Tf2) -> f32 {
         (Vec2::new(pose.x as f32, pose.y as f32) - self.target).length()
     }

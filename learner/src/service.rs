@@ -37,6 +37,10 @@ pub struct LearnerConfig {
     pub query_timeout_ms: u64,
     /// Evaluate every this many environment steps (N episodes' worth).
     pub eval_every_env_steps: u64,
+    /// When above 0: evaluate every this many finished episodes instead (the paper's
+    /// "validation every 20 episodes"), counted by the embedding process from its
+    /// workers' stats (`LearnerShared::episodes`).
+    pub eval_every_episodes: u64,
     /// Held-out test scenarios per evaluation (12 legs each).
     pub eval_scenarios: usize,
     /// Checkpoint every this many updates (M); also on stop.
@@ -61,6 +65,7 @@ impl Default for LearnerConfig {
             inflight: 4,
             query_timeout_ms: 10_000,
             eval_every_env_steps: 500_000,
+            eval_every_episodes: 0,
             eval_scenarios: 20,
             checkpoint_every: 20_000,
             checkpoint_keep: 3,
@@ -79,6 +84,8 @@ pub struct EvalRow {
     /// `val` (model selection) or `test` (held out, reported only).
     pub split: String,
     pub env_steps: u64,
+    /// Episodes the workers had finished (0 where no one counts them).
+    pub episodes: u64,
     pub updates: u64,
     pub version: u64,
     pub wall_s: f64,
@@ -91,6 +98,9 @@ pub struct LearnerShared {
     pub updates: AtomicU64,
     pub version: AtomicU64,
     pub env_steps: AtomicU64,
+    /// Episodes finished by the workers, set by the embedding process (`navrl train`
+    /// sums its workers' stats); 0 where the learner runs alone.
+    pub episodes: AtomicU64,
     pub staleness_milli: AtomicU64,
     pub last_eval: Mutex<Option<EvalRow>>,
     /// The policy that did best on the validation split so far (the paper freezes the
@@ -220,13 +230,13 @@ impl Board {
     }
 }
 
-const CSV_HEADER: &str = "split,env_steps,updates,version,wall_s,success_rate,collision_rate,unit_collision_rate,timeout_rate,spl,path_length,path_cost,jitter,turning,pauses,min_clearance,return\n";
+const CSV_HEADER: &str = "split,env_steps,episodes,updates,version,wall_s,success_rate,collision_rate,unit_collision_rate,timeout_rate,spl,path_length,path_cost,jitter,turning,pauses,min_clearance,return\n";
 
 fn csv_row(r: &EvalRow) -> String {
     let s = &r.summary;
     format!(
-        "{},{},{},{},{:.1},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.3},{:.3},{:.3},{:.3}\n",
-        r.split, r.env_steps, r.updates, r.version, r.wall_s, s.success_rate, s.collision_rate, s.unit_collision_rate, s.timeout_rate, s.spl.mean, s.path_length.mean, s.path_cost.mean, s.jitter.mean, s.turning.mean, s.pauses.mean, s.min_clearance.mean, s.episode_return.mean
+        "{},{},{},{},{},{:.1},{:.4},{:.4},{:.4},{:.4},{:.4},{:.3},{:.3},{:.4},{:.3},{:.3},{:.3},{:.3}\n",
+        r.split, r.env_steps, r.episodes, r.updates, r.version, r.wall_s, s.success_rate, s.collision_rate, s.unit_collision_rate, s.timeout_rate, s.spl.mean, s.path_length.mean, s.path_cost.mean, s.jitter.mean, s.turning.mean, s.pauses.mean, s.min_clearance.mean, s.episode_return.mean
     )
 }
 
@@ -496,6 +506,8 @@ fn update_loop(
     let mut tb_window = (Instant::now(), env_steps.load(Ordering::Relaxed));
     let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
     let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
+    let every_ep = cfg.eval_every_episodes;
+    let mut next_eval_ep = (io.shared.episodes.load(Ordering::Relaxed) / every_ep.max(1)).saturating_add(1).saturating_mul(every_ep.max(1));
     let mut window = (Instant::now(), core.updates);
     let mut ups = 0.0f32;
     let mut staleness = 0.0f64;
@@ -585,15 +597,18 @@ fn update_loop(
             save_checkpoint(core, &io.run_dir, cfg.checkpoint_keep)?;
         }
         let steps = env_steps.load(Ordering::Relaxed);
-        if cfg.eval_every_env_steps > 0 && steps >= next_eval && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
-            next_eval = (steps / cfg.eval_every_env_steps).saturating_add(1).saturating_mul(cfg.eval_every_env_steps);
+        let episodes = io.shared.episodes.load(Ordering::Relaxed);
+        let due = if every_ep > 0 { episodes >= next_eval_ep } else { cfg.eval_every_env_steps > 0 && steps >= next_eval };
+        if due && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
+            next_eval = (steps / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
+            next_eval_ep = (episodes / every_ep.max(1)).saturating_add(1).saturating_mul(every_ep.max(1));
             let policy = core.policy().context("exporting the policy for evaluation")?;
             for (split, scenarios) in [("val", &io.val_scenarios), ("test", &io.test_scenarios)] {
                 if scenarios.is_empty() {
                     continue;
                 }
                 let eps = evaluate_policy(policy.clone(), scenarios, &io.env);
-                let row = EvalRow { split: split.into(), env_steps: steps, updates: core.updates, version: core.version, wall_s: t0.elapsed().as_secs_f64(), summary: Summary::of(&eps) };
+                let row = EvalRow { split: split.into(), env_steps: steps, episodes, updates: core.updates, version: core.version, wall_s: t0.elapsed().as_secs_f64(), summary: Summary::of(&eps) };
                 std::fs::OpenOptions::new().append(true).open(&eval_csv).and_then(|mut f| f.write_all(csv_row(&row).as_bytes())).with_context(|| format!("appending {}", eval_csv.display()))?;
                 let sm = &row.summary;
                 tb.scalars(steps, &[(&format!("{split}/success_rate"), sm.success_rate as f64), (&format!("{split}/collision_rate"), sm.collision_rate as f64), (&format!("{split}/timeout_rate"), sm.timeout_rate as f64), (&format!("{split}/spl"), sm.spl.mean as f64)]);

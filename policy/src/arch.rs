@@ -2,9 +2,12 @@
 //!
 //! Each ablation is a visible diff of the full method (`Design::of`):
 //! - `full`: gated encoder, bounded correction (beta), smoothness loss (lambda2);
-//! - `no-dr`: no encoder: z goes straight to actor and critic (plain DDPG);
+//! - `no-dr`: no encoder: z goes straight to actor and critic (the rest of `full`'s
+//!   update stays: beta, lambda2, twin critics; the paper's DDPG baseline is the
+//!   `ddpg` row of `navrl experiment`);
 //! - `no-gate`: the gate fixed at g = 1;
-//! - `no-smooth`: lambda2 = 0 and beta = 0;
+//! - `no-smooth`: lambda2 = 0 and beta = 0 (the reward's action-change term is
+//!   `env.reward.smooth`, set apart);
 //! - `ppo`: the on-policy baseline (encoder optional).
 
 use crate::obs::ObsConfig;

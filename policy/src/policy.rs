@@ -175,7 +175,7 @@ mod tests {
 
     #[test]
     fn exported_policy_acts_like_the_learner() {
-        let arch = Arch { obs: ObsConfig { sectors: 2 }, latent: 6, hidden: 12, ..Arch::default() };
+        let arch = Arch { obs: ObsConfig { sectors: 2, ..Default::default() }, latent: 6, hidden: 12, ..Arch::default() };
         let mut d = Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..DdpgConfig::default() }, 2);
         d.normalizer.update(&(0..17 * 40).map(|i| (i % 13) as f32 * 0.3).collect::<Vec<_>>());
         let bytes = d.export_policy(4).to_safetensors();
@@ -226,7 +226,7 @@ mod tests {
     fn batch_one_plan_matches_the_networks() {
         use crate::Variant;
         for (variant, hidden, latent) in [(Variant::Full, 256, 32), (Variant::Full, 12, 6), (Variant::NoDr, 64, 32), (Variant::NoGate, 40, 16), (Variant::NoSmooth, 33, 8), (Variant::Ppo, 64, 32)] {
-            let arch = Arch { obs: ObsConfig { sectors: 4 }, latent, hidden, variant, ..Arch::default() };
+            let arch = Arch { obs: ObsConfig { sectors: 4, ..Default::default() }, latent, hidden, variant, ..Arch::default() };
             // Output layers scaled up from their small initialisation, so that the
             // actions are far from 0 and tanh is not linear.
             let bundle = if variant.is_ppo() {

@@ -75,7 +75,7 @@ impl Point {
 }
 
 fn arch(variant: Variant) -> Arch {
-    Arch { variant, obs: ObsConfig { sectors: 0 }, latent: 16, hidden: 64, ..Arch::default() }
+    Arch { variant, obs: ObsConfig { sectors: 0, ..Default::default() }, latent: 16, hidden: 64, ..Arch::default() }
 }
 
 /// Mean return and success rate of the deterministic policy over 50 fixed episodes.

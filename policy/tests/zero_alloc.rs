@@ -40,7 +40,7 @@ fn batch_one_decision_does_not_allocate() {
         let mut prev = [0.0f32; 2];
         let mut step = |k: usize, prev: &mut [f32; 2]| {
             let scan = ScanView { angle_min: -3.14159, angle_increment: 0.0349, range_min: 0.0, range_max: 6.0, ranges: &ranges };
-            let inp = ObsInput { pose: [k as f32 * 0.01, 1.0, 0.2], velocity: [0.4, 0.1], goal: [5.0, 5.0], scan, prev_action: *prev };
+            let inp = ObsInput { pose: [k as f32 * 0.01, 1.0, 0.2], velocity: [0.4, 0.1], goal: [5.0, 5.0], target: [5.0, 5.0], scan, prev_action: *prev };
             raw_state(&arch.obs, &inp, &mut s);
             stack.push(&s, &mut z);
             *prev = policy.decide(&z, *prev);

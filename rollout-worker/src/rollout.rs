@@ -56,6 +56,7 @@ pub fn obs_input<'a>(s: &Sensors<'a>) -> ObsInput<'a> {
         pose: s.pose,
         velocity: s.velocity,
         goal: s.goal,
+        target: s.target,
         scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
         prev_action: s.prev_action,
     }

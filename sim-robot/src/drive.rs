@@ -2,7 +2,7 @@
 //! commands tracked within the acceleration limits, as a real base does), its
 //! odometry frame, and the episodes it runs.
 
-use navrl_sim::eval::episode_seed;
+use navrl_sim::eval::{episode_seed_rep, field_seed};
 use navrl_sim::robot::RobotConfig;
 use navrl_sim::Scenario;
 use std::sync::Arc;
@@ -39,14 +39,14 @@ pub struct Episode {
     pub seed: u64,
 }
 
-/// `rounds` of every leg of every scenario. Round 0 uses `navrl eval`'s seeds; the
-/// field test (`field`) uses `navrl eval --field`'s (one leg, seeds 1000 + round).
+/// `rounds` of every leg of every scenario, with `navrl eval --seeds`'s seeds (round r
+/// is repetition r); the field test (`field`) uses `navrl eval --field`'s.
 pub fn schedule(scenarios: &[Arc<Scenario>], rounds: usize, field: bool) -> Vec<Episode> {
     let mut out = vec![];
     for r in 0..rounds {
         for (i, sc) in scenarios.iter().enumerate() {
             for leg in 0..sc.legs.len() {
-                let seed = if field { episode_seed(1000 + r, leg) } else { episode_seed(i + 10_000 * r, leg) };
+                let seed = if field { field_seed(r) } else { episode_seed_rep(i, leg, r) };
                 out.push(Episode { scenario: i, leg, seed });
             }
         }

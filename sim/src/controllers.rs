@@ -3,7 +3,11 @@
 //!
 //! - `Dwa`: the Dynamic Window Approach (Fox, Burgard, Thrun 1997), the planner nav2's
 //!   DWB descends from, following the guide path's carrot and avoiding what the lidar sees.
-//! - `StraightToGoal`: drives at the target at full speed, no avoidance.
+//! - `CarrotFollower`: drives at full speed at the carrot the policy is given (the
+//!   same point on the guide path), with no obstacle avoidance: the honest difficulty
+//!   floor, since it follows the planner's path as the policy can.
+//! - `StraightToGoal`: drives at the leg's final target at full speed, ignoring the
+//!   guide path and obstacles.
 //! - `RandomActions`: uniform random actions.
 
 use crate::env::Env;
@@ -30,7 +34,16 @@ pub fn increment_towards(env: &Env, v: f32, w: f32) -> [f32; 2] {
     ]
 }
 
-/// Drives straight at the leg's target, ignoring obstacles.
+/// Full speed ahead, steering at `p` (proportional on the heading error).
+fn pursue(env: &Env, p: Vec2) -> [f32; 2] {
+    let r = env.robot();
+    let d = p - Vec2::new(r.x, r.y);
+    let err = wrap_angle(d.y.atan2(d.x) - r.theta);
+    let max = &env.scenario.robot;
+    increment_towards(env, max.v_max, (3.0 * err).clamp(-max.w_max, max.w_max))
+}
+
+/// Drives straight at the leg's final target, ignoring the guide path and obstacles.
 #[derive(Default)]
 pub struct StraightToGoal;
 
@@ -39,11 +52,21 @@ impl Controller for StraightToGoal {
         "straight-to-goal".into()
     }
     fn act(&mut self, env: &Env) -> [f32; 2] {
-        let r = env.robot();
-        let d = env.goal() - Vec2::new(r.x, r.y);
-        let err = wrap_angle(d.y.atan2(d.x) - r.theta);
-        let max = &env.scenario.robot;
-        increment_towards(env, max.v_max, (3.0 * err).clamp(-max.w_max, max.w_max))
+        pursue(env, env.goal())
+    }
+}
+
+/// Drives at the carrot the policy sees (`Env::sensors().goal`), no avoidance.
+#[derive(Default)]
+pub struct CarrotFollower;
+
+impl Controller for CarrotFollower {
+    fn name(&self) -> String {
+        "carrot-follower".into()
+    }
+    fn act(&mut self, env: &Env) -> [f32; 2] {
+        let g = env.sensors().goal;
+        pursue(env, Vec2::new(g[0], g[1]))
     }
 }
 

@@ -95,6 +95,9 @@ pub struct Env {
     hit: Option<Hit>,
     recording: Option<Recording>,
     scratch: QueryScratch,
+    /// The episode's seed and start pose, for the metrics.
+    seed: u64,
+    start: [f32; 3],
 }
 
 /// Spacing of the collision checks along one step's arc (m).
@@ -129,6 +132,8 @@ impl Env {
             hit: None,
             recording: None,
             scratch: QueryScratch::default(),
+            seed: 0,
+            start: [0.0; 3],
             scenario,
         };
         env.reset(0, 0);
@@ -141,6 +146,7 @@ impl Env {
         let leg = leg % sc.legs.len();
         let l = &sc.legs[leg];
         self.rng = Pcg64Mcg::seed_from_u64(seed);
+        self.seed = seed;
         let heading = match (leg, sc.start_heading) {
             (0, Some(h)) => h,
             _ => self.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
@@ -155,6 +161,7 @@ impl Env {
         let leg = leg % sc.legs.len();
         let goal = sc.legs[leg].goal;
         self.rng = Pcg64Mcg::seed_from_u64(seed);
+        self.seed = seed;
         let straight = Arc::new(Path::new(vec![start, goal]));
         let d = (goal - start).length();
         self.begin(leg, start, heading, goal, straight, d);
@@ -175,6 +182,7 @@ impl Env {
     fn begin(&mut self, leg: usize, start: Vec2, heading: f32, goal: Vec2, guide: Arc<Path>, shortest: f32) {
         self.leg = leg;
         self.robot = RobotState { x: start.x, y: start.y, theta: wrap_angle(heading), v: 0.0, w: 0.0 };
+        self.start = [start.x, start.y, self.robot.theta];
         self.prev_action = [0.0; 2];
         self.steps = 0;
         self.goal = goal;
@@ -466,6 +474,8 @@ impl Env {
         let dt = self.scenario.control_period;
         let mut m = self.metrics.finish(&self.scenario.name, self.leg, self.outcome.unwrap_or(Outcome::Timeout), self.shortest, dt);
         m.hit = self.hit;
+        m.seed = self.seed;
+        m.start = self.start;
         m
     }
 

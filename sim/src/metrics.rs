@@ -7,9 +7,17 @@
 //! - **SPL** = S * l / max(L, l), S = 1 on success (Anderson et al., 2018).
 //! - **path cost** (section 4.2: collision risk, path length and action adjustment in
 //!   one number) = L + w_risk * T_risk + w_act * sum_t ||a_t - a_{t-1}||, where T_risk
-//!   is the time (s) spent with body clearance under `risk_margin`.
+//!   is the time (s) spent with body clearance under `risk_margin`. A crash cuts an
+//!   episode short and would make it cheap, so `Summary` reports path cost, path
+//!   length, time to goal and SPL over successful episodes only, with the collision
+//!   rate beside them.
 //! - **jitter amplitude** = sqrt(mean_t ||a_t - a_{t-1}||^2) on the normalised action.
 //! - **turning** = sum_t |wrap(theta_{t+1} - theta_t)| (rad).
+//! - **curvature** = mean over steps that move at least `CURVE_MIN_STEP` of
+//!   |wrap(theta_{t+1} - theta_t)| / ||p_{t+1} - p_t|| (1/m): how sharply the driven
+//!   path bends (Arena-Rosnav's smoothness figure).
+//! - **jerk** = sqrt(mean_t j_t^2), j_t = (v_{t+1} - 2 v_t + v_{t-1}) / dt^2 on the
+//!   linear velocity (m/s^3), from the second step on (Arena-Rosnav's other one).
 //! - **pauses** = number of runs of at least `pause_steps` steps with v < `pause_speed`.
 //! - **min clearance** = min_t distance from the body to the nearest obstacle (m).
 //! - **path deviation** = mean and max over steps of the lateral distance from the
@@ -22,6 +30,7 @@ pub const W_RISK: f32 = 2.0;
 pub const W_ACT: f32 = 0.1;
 pub const PAUSE_SPEED: f32 = 0.05;
 pub const PAUSE_STEPS: u32 = 10;
+pub const CURVE_MIN_STEP: f32 = 0.01;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -73,6 +82,12 @@ pub struct EpisodeMetrics {
     pub episode_return: f32,
     pub deviation_mean: f32,
     pub deviation_max: f32,
+    pub curvature: f32,
+    pub jerk: f32,
+    /// The episode's seed and start pose (x, y, heading): identical episodes have
+    /// identical ones, whatever the controller.
+    pub seed: u64,
+    pub start: [f32; 3],
 }
 
 /// Accumulates the metrics step by step.
@@ -91,6 +106,11 @@ pub struct MetricsTracker {
     dev_sum: f32,
     dev_max: f32,
     dev_n: u32,
+    curve_sum: f32,
+    curve_n: u32,
+    v_prev: [f32; 2],
+    jerk_sq: f32,
+    jerk_n: u32,
 }
 
 impl MetricsTracker {
@@ -104,6 +124,17 @@ impl MetricsTracker {
         self.steps += 1;
         self.path += moved;
         self.turning += dtheta.abs();
+        if moved >= CURVE_MIN_STEP {
+            self.curve_sum += dtheta.abs() / moved;
+            self.curve_n += 1;
+        }
+        // v_prev holds v_{t-1} and v_{t-2}; the robot starts each episode at rest.
+        if self.steps >= 2 {
+            let j = (v - 2.0 * self.v_prev[0] + self.v_prev[1]) / (dt * dt);
+            self.jerk_sq += j * j;
+            self.jerk_n += 1;
+        }
+        self.v_prev = [v, self.v_prev[0]];
         let n2 = da[0] * da[0] + da[1] * da[1];
         self.act_sq += n2;
         self.act_sum += n2.sqrt();
@@ -151,6 +182,10 @@ impl MetricsTracker {
             episode_return: self.ret,
             deviation_mean: if self.dev_n > 0 { self.dev_sum / self.dev_n as f32 } else { 0.0 },
             deviation_max: self.dev_max,
+            curvature: if self.curve_n > 0 { self.curve_sum / self.curve_n as f32 } else { 0.0 },
+            jerk: if self.jerk_n > 0 { (self.jerk_sq / self.jerk_n as f32).sqrt() } else { 0.0 },
+            seed: 0,
+            start: [0.0; 3],
         }
     }
 }
@@ -185,14 +220,20 @@ pub struct Summary {
     /// Collisions with moving units (part of `collision_rate`).
     pub unit_collision_rate: f32,
     pub timeout_rate: f32,
-    /// Over successful episodes, as the paper reports it.
+    /// Over successful episodes (a crash is never short or cheap): path length, time
+    /// to goal, SPL and path cost.
     pub path_length: Stat,
     pub time_to_goal: Stat,
     pub spl: Stat,
     pub path_cost: Stat,
+    /// Over every episode.
     pub jitter: Stat,
     pub turning: Stat,
     pub pauses: Stat,
+    pub curvature: Stat,
+    pub jerk: Stat,
+    pub deviation_mean: Stat,
+    pub deviation_max: Stat,
     pub min_clearance: Stat,
     pub episode_return: Stat,
 }
@@ -210,11 +251,15 @@ impl Summary {
             timeout_rate: rate(Outcome::Timeout),
             path_length: Stat::of(ok().map(|e| e.path_length)),
             time_to_goal: Stat::of(ok().map(|e| e.time_s)),
-            spl: Stat::of(eps.iter().map(|e| e.spl)),
-            path_cost: Stat::of(eps.iter().map(|e| e.path_cost)),
+            spl: Stat::of(ok().map(|e| e.spl)),
+            path_cost: Stat::of(ok().map(|e| e.path_cost)),
             jitter: Stat::of(eps.iter().map(|e| e.jitter)),
             turning: Stat::of(eps.iter().map(|e| e.turning)),
             pauses: Stat::of(eps.iter().map(|e| e.pauses as f32)),
+            curvature: Stat::of(eps.iter().map(|e| e.curvature)),
+            jerk: Stat::of(eps.iter().map(|e| e.jerk)),
+            deviation_mean: Stat::of(eps.iter().map(|e| e.deviation_mean)),
+            deviation_max: Stat::of(eps.iter().map(|e| e.deviation_max)),
             min_clearance: Stat::of(eps.iter().map(|e| e.min_clearance)),
             episode_return: Stat::of(eps.iter().map(|e| e.episode_return)),
         }
@@ -223,14 +268,14 @@ impl Summary {
     /// A plain-text table row set, for terminals and READMEs.
     pub fn table(rows: &[(&str, &Summary)]) -> String {
         let mut out = String::new();
-        let header = ["controller", "episodes", "success %", "collision %", "timeout %", "path m (succ.)", "SPL", "path cost", "jitter", "turning rad", "pauses", "min clear m"];
+        let header = ["controller", "episodes", "success %", "collision %", "timeout %", "path m (succ.)", "SPL (succ.)", "path cost (succ.)", "jitter", "turning rad", "pauses", "curvature 1/m", "jerk m/s3", "min clear m"];
         out.push_str(&format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len())));
         for (name, s) in rows {
             out.push_str(&format!(
-                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} ± {:.1} | {:.3} | {:.1} ± {:.1} | {:.3} | {:.1} | {:.2} | {:.2} |\n",
+                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} ± {:.1} | {:.3} | {:.1} ± {:.1} | {:.3} | {:.1} | {:.2} | {:.2} | {:.1} | {:.2} |\n",
                 name, s.episodes, 100.0 * s.success_rate, 100.0 * s.collision_rate, 100.0 * s.timeout_rate,
                 s.path_length.mean, s.path_length.std, s.spl.mean, s.path_cost.mean, s.path_cost.std,
-                s.jitter.mean, s.turning.mean, s.pauses.mean, s.min_clearance.mean
+                s.jitter.mean, s.turning.mean, s.pauses.mean, s.curvature.mean, s.jerk.mean, s.min_clearance.mean
             ));
         }
         out
@@ -258,14 +303,22 @@ mod tests {
         assert!((m.spl - 0.5 / 0.8).abs() < 1e-5);
         assert_eq!(m.pauses, 1);
         assert!((m.turning - 0.4).abs() < 1e-5);
+        // Only the 8 moving steps bend: 0.05 rad per 0.1 m.
+        assert!((m.curvature - 0.5).abs() < 1e-5, "{}", m.curvature);
+        // v jumps 0 -> 1 once: j = +100 then -100 m/s^3, over the 19 steps from the second.
+        assert!((m.jerk - (20_000.0f32 / 19.0).sqrt()).abs() < 1e-2, "{}", m.jerk);
         assert!((m.risk_time_s - 0.2).abs() < 1e-5);
         assert!((m.path_cost - (0.8 + W_RISK * 0.2 + W_ACT * 4.0)).abs() < 1e-4);
         assert!((m.jitter - (4.0f32 / 20.0).sqrt()).abs() < 1e-5);
         assert!((m.min_clearance - 0.2).abs() < 1e-6);
         let fail = t.finish("s", 0, Outcome::Collision, 0.5, 0.1);
         assert_eq!(fail.spl, 0.0);
-        let s = Summary::of(&[m, fail]);
+        let s = Summary::of(&[m.clone(), fail.clone()]);
         assert_eq!(s.success_rate, 0.5);
         assert_eq!(s.path_length.n, 1);
+        // A crash is never cheap: path cost and SPL count successes only.
+        assert_eq!((s.path_cost.n, s.spl.n), (1, 1));
+        assert_eq!(s.path_cost.mean, m.path_cost);
+        assert_eq!(s.jitter.n, 2);
     }
 }

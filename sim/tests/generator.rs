@@ -2,7 +2,7 @@
 //! train/test splits that share no layout, obstacle combination, target sequence,
 //! speed or steering pattern. Also the difficulty floor on the test split.
 
-use navrl_sim::controllers::{RandomActions, StraightToGoal};
+use navrl_sim::controllers::{CarrotFollower, RandomActions, StraightToGoal};
 use navrl_sim::eval::{evaluate, split_scenarios};
 use navrl_sim::movers::BehaviourSpec;
 use navrl_sim::scenario::generator::Combination;
@@ -70,7 +70,11 @@ fn difficulty_floor_on_the_test_split() {
     let sc = split_scenarios(Split::Test, 10).unwrap();
     let straight = Summary::of(&evaluate(&sc, &mut StraightToGoal, &EnvConfig::default()));
     let random = Summary::of(&evaluate(&sc, &mut RandomActions::new(3), &EnvConfig::default()));
-    eprintln!("difficulty floor on 120 test legs: straight-to-goal {:.1}%, random {:.1}%", 100.0 * straight.success_rate, 100.0 * random.success_rate);
+    let carrot = Summary::of(&evaluate(&sc, &mut CarrotFollower, &EnvConfig::default()));
+    eprintln!("difficulty floor on 120 test legs: carrot follower {:.1}%, straight-to-goal {:.1}%, random {:.1}%", 100.0 * carrot.success_rate, 100.0 * straight.success_rate, 100.0 * random.success_rate);
+    // Following the guide path blindly gets far, but the units and the tight spots
+    // stop it: avoidance is needed for the rest.
+    assert!(carrot.success_rate <= 0.80 && carrot.collision_rate >= 0.15, "carrot follower: {:.1}% success, {:.1}% collisions", 100.0 * carrot.success_rate, 100.0 * carrot.collision_rate);
     assert!(straight.success_rate <= 0.40, "straight-to-goal succeeds on {:.1}%", 100.0 * straight.success_rate);
     assert!(random.success_rate <= 0.05, "random succeeds on {:.1}%", 100.0 * random.success_rate);
 }

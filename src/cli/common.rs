@@ -62,7 +62,7 @@ pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path
         *shared.best.lock().unwrap() = best;
     }
     let scenarios = |split: navrl_sim::Split| -> anyhow::Result<Vec<_>> {
-        if cfg.learner.eval_every_env_steps == 0 {
+        if cfg.learner.eval_every_env_steps == 0 && cfg.learner.eval_every_episodes == 0 {
             return Ok(vec![]);
         }
         navrl_sim::eval::split_scenarios(split, cfg.learner.eval_scenarios).with_context(|| format!("generating the {} scenarios", split.name()))

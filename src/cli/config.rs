@@ -25,6 +25,9 @@ pub struct RunConfig {
     pub workers: usize,
     /// Wall-clock budget of `navrl train`, minutes (0: until Ctrl-C or max_updates).
     pub minutes: f64,
+    /// Episode budget: stop once the workers have finished this many (0: none). The
+    /// paper's budget is 1,200 episodes of at most 300 steps.
+    pub max_episodes: u64,
     /// Deterministic embedded mode: rounds of `lockstep_steps` env steps per env and
     /// a fixed number of updates per round; same seed, same weights, bit for bit.
     pub lockstep: bool,
@@ -35,7 +38,7 @@ pub struct RunConfig {
 
 impl Default for RunConfig {
     fn default() -> Self {
-        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 27.0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
+        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 27.0, max_episodes: 0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
     }
 }
 

@@ -1,26 +1,44 @@
-//! `navrl eval`: the metric table of a weights file on a split, beside DWA's.
+//! `navrl eval`: any number of policies, DWA and the difficulty-floor baselines on
+//! identical episodes (same seeds, same starts), on a split and on world files.
 
-use super::report::{episode_rows, final_eval, EPISODE_CSV_HEADER};
+use super::report::{episode_rows, EPISODE_CSV_HEADER};
 use super::sim::parse_split;
 use anyhow::Context;
 use clap::Args;
+use navrl_learner::eval::PolicyController;
 use navrl_policy::Policy;
-use navrl_sim::controllers::Dwa;
-use navrl_sim::eval::{evaluate, split_scenarios};
-use navrl_sim::{EnvConfig, Summary};
+use navrl_sim::controllers::{CarrotFollower, Controller, Dwa, RandomActions, StraightToGoal};
+use navrl_sim::eval::{evaluate_reps, field_test, split_scenarios};
+use navrl_sim::{EnvConfig, EpisodeMetrics, Scenario, Summary};
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// A policy (`policy.safetensors`) or checkpoint exported by navrl.
+    /// A policy (`policy.safetensors`) or checkpoint exported by navrl; repeatable.
     #[arg(long)]
-    pub weights: PathBuf,
+    pub weights: Vec<PathBuf>,
+    /// Also drive DWA.
+    #[arg(long)]
+    pub dwa: bool,
+    /// Also drive the difficulty floor: carrot follower, straight to target, random.
+    #[arg(long)]
+    pub floor: bool,
+    /// A split of the generator (test, val, train), or `none` with --world only.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Scenarios (12 legs each).
+    /// Scenarios of the split (12 legs each).
     #[arg(long, default_value_t = 20)]
     pub scenarios: usize,
-    /// Also run the field-test route of section 4.4 (20 rounds).
+    /// A world file (YAML, possibly over a ROS map); repeatable.
+    #[arg(long)]
+    pub world: Vec<PathBuf>,
+    /// Run every leg this many times (repetition 0 has the seeds of a training run's
+    /// final evaluation).
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
+    /// Also run the field-test route of section 4.4 (20 rounds at 20 Hz).
     #[arg(long)]
     pub field: bool,
     /// Write every episode here as CSV.
@@ -28,43 +46,159 @@ pub struct EvalArgs {
     pub csv: Option<PathBuf>,
 }
 
+/// One controller to evaluate, built afresh for every job.
+#[derive(Clone)]
+pub enum Contender {
+    Policy(String, Policy),
+    Dwa,
+    Carrot,
+    Straight,
+    Random,
+}
+
+impl Contender {
+    pub fn name(&self) -> String {
+        match self {
+            Contender::Policy(n, _) => n.clone(),
+            Contender::Dwa => "dwa".into(),
+            Contender::Carrot => "carrot-follower".into(),
+            Contender::Straight => "straight-to-target".into(),
+            Contender::Random => "random".into(),
+        }
+    }
+
+    pub fn controller(&self) -> Box<dyn Controller> {
+        match self {
+            Contender::Policy(_, p) => Box::new(PolicyController::new(p.clone())),
+            Contender::Dwa => Box::new(Dwa::default()),
+            Contender::Carrot => Box::new(CarrotFollower),
+            Contender::Straight => Box::new(StraightToGoal),
+            Contender::Random => Box::new(RandomActions::new(1)),
+        }
+    }
+
+    pub fn floor() -> [Contender; 3] {
+        [Contender::Carrot, Contender::Straight, Contender::Random]
+    }
+}
+
+/// A named set of legs.
+pub struct LegSet {
+    pub name: String,
+    pub scenarios: Vec<Arc<Scenario>>,
+}
+
+/// The field test as a leg set's name.
+pub const FIELD: &str = "field";
+
+/// Every episode of one contender on one set.
+pub struct Cell {
+    pub contender: String,
+    pub set: String,
+    pub episodes: Vec<EpisodeMetrics>,
+}
+
+/// Runs every contender on every set (and the field test when asked), on up to
+/// `threads` threads. Results are in (set, contender) order whatever the threads did.
+pub fn run_all(contenders: &[Contender], sets: &[LegSet], env: &EnvConfig, seeds: usize, field: bool, threads: usize) -> anyhow::Result<Vec<Cell>> {
+    let mut jobs: Vec<(Option<usize>, usize)> = vec![];
+    for s in 0..sets.len() {
+        jobs.extend((0..contenders.len()).map(|c| (Some(s), c)));
+    }
+    if field {
+        jobs.extend((0..contenders.len()).map(|c| (None, c)));
+    }
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<anyhow::Result<Vec<EpisodeMetrics>>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..threads.clamp(1, jobs.len().max(1)) {
+            scope.spawn(|| loop {
+                let j = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(set, c)) = jobs.get(j) else { break };
+                let mut ctrl = contenders[c].controller();
+                let r = match set {
+                    Some(s) => Ok(evaluate_reps(&sets[s].scenarios, ctrl.as_mut(), env, seeds)),
+                    None => field_test(ctrl.as_mut(), &EnvConfig { record: false, ..env.clone() }, navrl_sim::scenario::field::ROUNDS).map_err(anyhow::Error::from),
+                };
+                out.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(r);
+            });
+        }
+    });
+    let results = out.into_inner().unwrap_or_else(|e| e.into_inner());
+    jobs.iter()
+        .zip(results)
+        .map(|(&(set, c), r)| {
+            let episodes = r.context("an evaluation job did not finish")??;
+            Ok(Cell { contender: contenders[c].name(), set: set.map(|s| sets[s].name.clone()).unwrap_or_else(|| FIELD.into()), episodes })
+        })
+        .collect()
+}
+
+/// Loads a policy file, named for the table.
+pub fn load_policy(path: &std::path::Path) -> anyhow::Result<Policy> {
+    let bundle = navrl_policy::weights::read_file(path)?;
+    Policy::from_bundle(&bundle, None).with_context(|| format!("loading {}", path.display()))
+}
+
+/// A short label for a weights file: its run directory for `runs/<name>/policy.safetensors`.
+fn label(path: &std::path::Path) -> String {
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    match (stem.as_str(), path.parent().and_then(|p| p.file_name())) {
+        ("policy" | "best_policy" | "last_policy" | "latest", Some(dir)) => format!("{}/{}", dir.to_string_lossy(), stem),
+        _ => stem,
+    }
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let bundle = navrl_policy::weights::read_file(&a.weights)?;
-    let policy = Policy::from_bundle(&bundle, None).with_context(|| format!("loading {}", a.weights.display()))?;
-    let split = parse_split(&a.split)?;
+    let mut contenders = vec![];
+    for w in &a.weights {
+        let p = load_policy(w)?;
+        let mut name = label(w);
+        if contenders.iter().any(|c: &Contender| c.name() == name) {
+            name = w.display().to_string();
+        }
+        contenders.push(Contender::Policy(name, p));
+    }
+    if a.dwa {
+        contenders.push(Contender::Dwa);
+    }
+    if a.floor {
+        contenders.extend(Contender::floor());
+    }
+    anyhow::ensure!(!contenders.is_empty(), "nothing to evaluate: give --weights FILE (repeatable), --dwa or --floor");
+    anyhow::ensure!(a.seeds >= 1, "--seeds must be at least 1");
+    let mut sets = vec![];
+    if a.split != "none" {
+        let split = parse_split(&a.split)?;
+        sets.push(LegSet { name: split.name().into(), scenarios: split_scenarios(split, a.scenarios)? });
+    }
+    for w in &a.world {
+        let sc = Scenario::load(w).with_context(|| format!("loading world {}", w.display()))?;
+        sets.push(LegSet { name: sc.name.clone(), scenarios: vec![Arc::new(sc)] });
+    }
+    anyhow::ensure!(!sets.is_empty() || a.field, "no legs: give --split, --world or --field");
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let env = EnvConfig::default();
-    let name = format!("navrl-{} v{}", policy.arch.variant.name(), policy.version);
-    let (learned, dwa) = if split == navrl_sim::Split::Test {
-        let (l, d, _) = final_eval(&env, policy.clone(), a.scenarios)?;
-        (l, d)
-    } else {
-        let sc = split_scenarios(split, a.scenarios)?;
-        let mut pc = navrl_learner::eval::PolicyController::new(policy.clone());
-        (evaluate(&sc, &mut pc, &env), evaluate(&sc, &mut Dwa::default(), &env))
-    };
-    let (sl, sd) = (Summary::of(&learned), Summary::of(&dwa));
-    println!("{} split, {} scenarios x 12 legs, the same episodes for both:\n", split.name(), a.scenarios);
-    println!("{}", Summary::table(&[(&name, &sl), ("dwa", &sd)]));
-    let mut field = serde_json::Value::Null;
-    if a.field {
-        let sc = std::sync::Arc::new(navrl_sim::scenario::field::field_scenario()?);
-        let rounds: Vec<_> = (0..navrl_sim::scenario::field::ROUNDS)
-            .map(|k| {
-                let mut env = navrl_sim::Env::new(sc.clone(), EnvConfig::default());
-                let mut pc = navrl_learner::eval::PolicyController::new(policy.clone());
-                navrl_sim::eval::run_episode(&mut env, &mut pc, 0, navrl_sim::eval::episode_seed(1000 + k, 0))
-            })
-            .collect();
-        let fs = Summary::of(&rounds);
-        println!("field test (section 4.4), {} rounds of the 52 m route at 20 Hz:\n\n{}", rounds.len(), Summary::table(&[(&name, &fs)]));
-        field = serde_json::to_value(&fs)?;
+    let cells = run_all(&contenders, &sets, &env, a.seeds, a.field, threads)?;
+    let mut json = serde_json::Map::new();
+    let mut csv = EPISODE_CSV_HEADER.to_string();
+    let names: Vec<String> = sets.iter().map(|s| s.name.clone()).chain(a.field.then(|| FIELD.to_string())).collect();
+    for set in &names {
+        let row: Vec<&Cell> = cells.iter().filter(|c| &c.set == set).collect();
+        let sums: Vec<(String, Summary)> = row.iter().map(|c| (c.contender.clone(), Summary::of(&c.episodes))).collect();
+        let legs = row.first().map(|c| c.episodes.len()).unwrap_or(0);
+        let what = if set == FIELD { format!("field test (section 4.4): {legs} rounds of the 52 m route at 20 Hz") } else { format!("{set}: {legs} episodes ({} per leg), identical for every controller", a.seeds) };
+        let table: Vec<(&str, &Summary)> = sums.iter().map(|(n, s)| (n.as_str(), s)).collect();
+        println!("{what}\n\n{}", Summary::table(&table));
+        json.insert(set.clone(), serde_json::Value::Object(sums.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or_default())).collect()));
+        for c in row {
+            episode_rows(&c.contender, set, &c.episodes, &mut csv);
+        }
     }
     if let Some(p) = &a.csv {
-        let mut csv = EPISODE_CSV_HEADER.to_string();
-        episode_rows(&name, &learned, &mut csv);
-        episode_rows("dwa", &dwa, &mut csv);
         std::fs::write(p, csv).with_context(|| format!("writing {}", p.display()))?;
+        println!("every episode in {}", p.display());
     }
-    println!("{}", serde_json::json!({"policy": sl, "dwa": sd, "field": field}));
+    println!("{}", serde_json::json!({"seeds": a.seeds, "sets": json}));
     Ok(())
 }

@@ -5,6 +5,7 @@ mod chaos;
 mod common;
 mod config;
 mod eval;
+mod experiment;
 mod fuzz;
 mod progress;
 mod report;
@@ -40,8 +41,10 @@ enum Cmd {
     Worker(roles::WorkerArgs),
     /// Runs the on-robot inference worker (navrl's keys, or ROS 2 with --ros).
     Robot(robot::RobotArgs),
-    /// Evaluates a weights file on a split, beside DWA.
+    /// Evaluates policies, DWA and the difficulty floor on identical episodes.
     Eval(eval::EvalArgs),
+    /// Trains, evaluates and reports every row of the paper's tables over seeds.
+    Experiment(experiment::ExperimentArgs),
     /// Benchmarks; the last line printed is one JSON object.
     Bench(bench::BenchArgs),
     /// Simulator tools: generate scenarios, render episodes, difficulty floors.
@@ -96,6 +99,7 @@ pub fn run() -> ExitCode {
         Cmd::Worker(a) => roles::worker(a),
         Cmd::Robot(a) => robot::run(a),
         Cmd::Eval(a) => eval::run(a),
+        Cmd::Experiment(a) => experiment::run(a),
         Cmd::Bench(a) => bench::run(a),
         Cmd::Sim(a) => sim::run(a),
         Cmd::Keygen { file } => keygen(&file),

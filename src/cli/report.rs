@@ -14,15 +14,20 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Arc;
 
-pub const EPISODE_CSV_HEADER: &str = "controller,scenario,leg,outcome,hit,steps,time_s,path_length,shortest,spl,path_cost,jitter,turning,pauses,min_clearance,return\n";
+pub const EPISODE_CSV_HEADER: &str = "controller,set,scenario,leg,seed,start_x,start_y,start_heading,outcome,hit,steps,time_s,path_length,shortest,spl,path_cost,jitter,turning,pauses,curvature,jerk,deviation_mean,deviation_max,min_clearance,return\n";
 
-pub fn episode_rows(controller: &str, eps: &[EpisodeMetrics], out: &mut String) {
+/// One CSV line per episode (`set`: the split, world or `field` it ran on).
+pub fn episode_rows(controller: &str, set: &str, eps: &[EpisodeMetrics], out: &mut String) {
     for e in eps {
         let _ = writeln!(
             out,
-            "{controller},{},{},{},{},{},{:.1},{:.3},{:.3},{:.4},{:.3},{:.4},{:.3},{},{:.3},{:.3}",
+            "{controller},{set},{},{},{},{},{},{},{},{},{},{:.2},{:.3},{:.3},{:.4},{:.3},{:.4},{:.3},{},{:.4},{:.3},{:.4},{:.4},{:.3},{:.3}",
             e.scenario,
             e.leg,
+            e.seed,
+            e.start[0],
+            e.start[1],
+            e.start[2],
             e.outcome.name(),
             e.hit.map(|h| format!("{h:?}").to_lowercase()).unwrap_or_default(),
             e.steps,
@@ -34,6 +39,10 @@ pub fn episode_rows(controller: &str, eps: &[EpisodeMetrics], out: &mut String) 
             e.jitter,
             e.turning,
             e.pauses,
+            e.curvature,
+            e.jerk,
+            e.deviation_mean,
+            e.deviation_max,
             e.min_clearance,
             e.episode_return
         );
@@ -57,6 +66,7 @@ pub fn learning_curves(run_dir: &Path) -> anyhow::Result<()> {
         name: name.into(),
         points: rows.iter().filter(|r| r[sp] == split).map(|r| (r[xs].parse().unwrap_or(f64::NAN), r[c].parse().unwrap_or(f64::NAN))).collect(),
         colour: navrl_sim::render::chart::palette(colour),
+        band: vec![],
     };
     let svg = line_chart(
         "Success rate during training",
@@ -106,8 +116,8 @@ pub fn write_outputs(cfg: &NavrlConfig, run_dir: &Path, out: &TrainOutcome) -> a
     let (sl, sd) = (Summary::of(&learned), Summary::of(&dwa));
     let mut csv = EPISODE_CSV_HEADER.to_string();
     let name = format!("navrl-{}", cfg.arch.variant.name());
-    episode_rows(&name, &learned, &mut csv);
-    episode_rows("dwa", &dwa, &mut csv);
+    episode_rows(&name, "test", &learned, &mut csv);
+    episode_rows("dwa", "test", &dwa, &mut csv);
     std::fs::write(run_dir.join("eval_final.csv"), csv)?;
     learning_curves(run_dir)?;
     // One picture: the first failure if there is one, else the first leg.

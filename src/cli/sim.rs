@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use navrl_sim::controllers::{Controller, Dwa, RandomActions, StraightToGoal};
+use navrl_sim::controllers::{CarrotFollower, Controller, Dwa, RandomActions, StraightToGoal};
 use navrl_sim::eval::{evaluate, split_scenarios};
 use navrl_sim::{EnvConfig, Split, Summary};
 use std::path::PathBuf;
@@ -85,7 +85,7 @@ pub fn run(a: SimArgs) -> Result<()> {
             );
             let cfg = EnvConfig::default();
             let mut rows = vec![];
-            let mut ctrls: Vec<Box<dyn Controller>> = vec![Box::new(Dwa::default()), Box::new(StraightToGoal), Box::new(RandomActions::new(1))];
+            let mut ctrls: Vec<Box<dyn Controller>> = vec![Box::new(Dwa::default()), Box::new(CarrotFollower), Box::new(StraightToGoal), Box::new(RandomActions::new(1))];
             for c in ctrls.iter_mut() {
                 let t = Instant::now();
                 let eps = evaluate(&sc, c.as_mut(), &cfg);
@@ -146,8 +146,9 @@ pub fn controller_by_name(name: &str) -> Result<Box<dyn Controller>> {
     Ok(match name {
         "dwa" => Box::new(Dwa::default()),
         "straight" | "straight-to-goal" => Box::new(StraightToGoal),
+        "carrot" | "carrot-follower" => Box::new(CarrotFollower),
         "random" => Box::new(RandomActions::new(1)),
-        other => anyhow::bail!("unknown controller `{other}` (dwa, straight or random)"),
+        other => anyhow::bail!("unknown controller `{other}` (dwa, carrot, straight or random)"),
     })
 }
 

@@ -110,7 +110,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
     println!("path deviation from the plan: mean {:.3} m, max {:.3} m", deviation.mean, report.episodes.iter().map(|e| e.deviation_max).fold(0.0f32, f32::max));
     if let Some(p) = &a.csv {
         let mut csv = super::report::EPISODE_CSV_HEADER.to_string();
-        super::report::episode_rows(name, &report.episodes, &mut csv);
+        super::report::episode_rows(name, "robot", &report.episodes, &mut csv);
         std::fs::write(p, csv).with_context(|| format!("writing {}", p.display()))?;
     }
     println!("{}", serde_json::json!({"sim_robot": sum, "episodes": report.episodes.len(), "commands": report.commands, "periods": report.periods, "periods_without_command": report.periods_without_command, "deviation_mean": deviation.mean, "robot": report.robot}));

@@ -314,7 +314,11 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
         if roles.workers && !roles.learner && workers.iter().all(|w| w.is_finished()) {
             break "workers finished".to_string();
         }
-        let env_steps: u64 = worker_stats.lock().unwrap().values().map(|w| w.env_steps).sum();
+        let (env_steps, episodes): (u64, u64) = worker_stats.lock().unwrap().values().fold((0, 0), |(s, e), w| (s + w.env_steps, e + w.episodes));
+        shared.episodes.store(episodes, Ordering::Relaxed);
+        if cfg.run.max_episodes > 0 && episodes >= cfg.run.max_episodes {
+            break format!("episode budget ({episodes} episodes)");
+        }
         let lag = shared.staleness_milli.load(Ordering::Relaxed) as f64 / 1000.0;
         let eval = shared.last_eval.lock().unwrap().as_ref().map(|r| r.summary.success_rate);
         let train_succ = {

@@ -434,7 +434,7 @@ mod tests {
     use rand::{RngExt, SeedableRng};
 
     fn small(variant: Variant) -> Arch {
-        Arch { variant, obs: ObsConfig { sectors: 1 }, adim: 2, latent: 5, hidden: 7, alpha: 0.5, beta: 0.3, ppo_encoder: false }
+        Arch { variant, obs: ObsConfig { sectors: 1, ..Default::default() }, adim: 2, latent: 5, hidden: 7, alpha: 0.5, beta: 0.3, ppo_encoder: false }
     }
 
     pub(crate) fn batch(arch: &Arch, n: usize, seed: u64) -> Batch {

@@ -133,7 +133,7 @@ mod tests {
     #[test]
     fn resumed_learner_continues_bit_for_bit() {
         for variant in [Variant::Full, Variant::NoDr] {
-            let arch = Arch { variant, obs: ObsConfig { sectors: 3 }, latent: 8, hidden: 16, ..Arch::default() };
+            let arch = Arch { variant, obs: ObsConfig { sectors: 3, ..Default::default() }, latent: 8, hidden: 16, ..Arch::default() };
             let mut a = Ddpg::<f32>::new(arch.clone(), DdpgConfig::default(), 9);
             for k in 0..5 {
                 a.update(&batch(&arch, 32, k));

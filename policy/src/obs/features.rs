@@ -5,7 +5,7 @@
 //! | index | feature | definition |
 //! |---|---|---|
 //! | 0, 1 | x, y | robot position |
-//! | 2, 3 | (x_g - x, y_g - y) in the robot frame | goal displacement: forward, left (the paper's frame: origin at the robot's centre, X forward, Y lateral) |
+//! | 2, 3 | (x_g - x, y_g - y) in the robot frame | goal displacement: forward, left (the paper's frame: origin at the robot's centre, X forward, Y lateral); the goal g is the carrot on the guide path, or the leg's final target with `goal = "target"` (eq. 1's target) |
 //! | 4 | d_g | goal distance, norm of the above |
 //! | 5, 6 | sin phi, cos phi | relative bearing phi = atan2(y_g - y, x_g - x) - theta |
 //! | 7, 8 | v, omega | linear and angular velocity |
@@ -31,13 +31,26 @@ pub const BASE_FEATURES: usize = 15;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObsConfig {
-    /// K: number of lidar sector minima (0 allowed).
+    /// K: number of lidar sector minima (0 allowed; 0 is eq. 1's state).
     pub sectors: usize,
+    /// Which point the goal features describe.
+    pub goal: GoalInput,
+}
+
+/// The goal of features 2-6.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GoalInput {
+    /// The carrot on the guide path (navrl's default: a local goal the robot can see).
+    #[default]
+    Carrot,
+    /// The leg's final target, as eq. 1 has it.
+    Target,
 }
 
 impl Default for ObsConfig {
     fn default() -> Self {
-        ObsConfig { sectors: 21 }
+        ObsConfig { sectors: 21, goal: GoalInput::Carrot }
     }
 }
 
@@ -69,7 +82,10 @@ pub struct ObsInput<'a> {
     pub pose: [f32; 3],
     /// v, omega.
     pub velocity: [f32; 2],
+    /// The carrot.
     pub goal: [f32; 2],
+    /// The final target.
+    pub target: [f32; 2],
     pub scan: ScanView<'a>,
     pub prev_action: [f32; 2],
 }
@@ -90,7 +106,11 @@ fn clean(r: f32, lo: f32, hi: f32) -> f32 {
 pub fn raw_state(cfg: &ObsConfig, inp: &ObsInput, out: &mut [f32]) {
     assert_eq!(out.len(), cfg.state_dim(), "raw state buffer size");
     let [x, y, th] = inp.pose;
-    let (dx, dy) = (inp.goal[0] - x, inp.goal[1] - y);
+    let g = match cfg.goal {
+        GoalInput::Carrot => inp.goal,
+        GoalInput::Target => inp.target,
+    };
+    let (dx, dy) = (g[0] - x, g[1] - y);
     let phi = dy.atan2(dx) - th;
     let (sth, cth) = th.sin_cos();
     out[0] = x;
@@ -170,8 +190,8 @@ mod tests {
     fn features_by_hand() {
         // 8 beams: -180, -135, -90, -45, 0, 45, 90, 135 degrees.
         let ranges = [5.0, 4.0, 1.0, f32::INFINITY, 2.0, f32::NAN, 3.0, f32::NEG_INFINITY];
-        let cfg = ObsConfig { sectors: 4 };
-        let inp = ObsInput { pose: [1.0, 2.0, std::f32::consts::FRAC_PI_2], velocity: [0.5, -0.2], goal: [1.0, 5.0], scan: scan(&ranges), prev_action: [0.1, -0.3] };
+        let cfg = ObsConfig { sectors: 4, ..Default::default() };
+        let inp = ObsInput { pose: [1.0, 2.0, std::f32::consts::FRAC_PI_2], velocity: [0.5, -0.2], goal: [1.0, 5.0], target: [1.0, 5.0], scan: scan(&ranges), prev_action: [0.1, -0.3] };
         let mut s = vec![0.0; cfg.state_dim()];
         raw_state(&cfg, &inp, &mut s);
         // Heading +y, goal 3 m north: 3 m forward, nothing to the side.
@@ -190,17 +210,24 @@ mod tests {
         assert_eq!(&s[13..15], &[0.1, -0.3]);
         // Sectors of two beams each (the NaN at 45 degrees reads as blocked).
         assert_eq!(&s[15..19], &[4.0, 1.0, 0.1, 0.1]);
+        // With `goal = target` the goal features describe the final target instead.
+        let far = ObsInput { target: [-3.0, 2.0], ..inp };
+        let mut t = vec![0.0; cfg.state_dim()];
+        raw_state(&ObsConfig { goal: GoalInput::Target, ..cfg.clone() }, &far, &mut t);
+        assert!(t[2].abs() < 1e-6 && (t[3] - 4.0).abs() < 1e-6 && t[4] == 4.0, "{:?}", &t[0..5]);
+        raw_state(&cfg, &far, &mut t);
+        assert_eq!(t, s, "the carrot mode ignores the target");
     }
 
     #[test]
     fn hostile_angles_end_and_wrap() {
         // angle_min of 1e9 (or non-finite) must not make the wrap loop for ever.
         let ranges = [1.0; 8];
-        let cfg = ObsConfig { sectors: 2 };
+        let cfg = ObsConfig { sectors: 2, ..Default::default() };
         let mut s = vec![0.0; cfg.state_dim()];
         for (a0, inc) in [(1e9, 0.1), (-1e30, 1e30), (f32::NAN, 0.1), (0.0, f32::INFINITY)] {
             let sv = ScanView { angle_min: a0, angle_increment: inc, range_min: 0.0, range_max: 6.0, ranges: &ranges };
-            let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
+            let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], target: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
             raw_state(&cfg, &inp, &mut s);
         }
         // A scan starting at 2 pi reads as one starting at 0.
@@ -208,7 +235,7 @@ mod tests {
         let r: Vec<f32> = (0..36).map(|i| 1.0 + (i % 7) as f32 * 0.5).collect();
         for (start, out) in [(0.0, &mut a), (std::f32::consts::TAU, &mut b)] {
             let sv = ScanView { angle_min: start, angle_increment: std::f32::consts::TAU / 36.0, range_min: 0.0, range_max: 6.0, ranges: &r };
-            raw_state(&cfg, &ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] }, out);
+            raw_state(&cfg, &ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], target: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] }, out);
         }
         for (x, y) in a.iter().zip(&b) {
             assert!((x - y).abs() < 1e-4, "{a:?} vs {b:?}");
@@ -218,9 +245,9 @@ mod tests {
     #[test]
     fn no_sectors_and_narrow_fov() {
         let ranges = [1.0, 2.0, 3.0];
-        let cfg = ObsConfig { sectors: 0 };
+        let cfg = ObsConfig { sectors: 0, ..Default::default() };
         let sv = ScanView { angle_min: -0.1, angle_increment: 0.1, range_min: 0.0, range_max: 6.0, ranges: &ranges };
-        let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
+        let inp = ObsInput { pose: [0.0; 3], velocity: [0.0; 2], goal: [1.0, 0.0], target: [1.0, 0.0], scan: sv, prev_action: [0.0; 2] };
         let mut s = vec![0.0; cfg.state_dim()];
         raw_state(&cfg, &inp, &mut s);
         assert_eq!(s.len(), BASE_FEATURES);

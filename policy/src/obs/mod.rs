@@ -10,6 +10,6 @@ pub mod features;
 pub mod normalizer;
 pub mod stack;
 
-pub use features::{raw_state, ObsConfig, ObsInput, ScanView, BASE_FEATURES};
+pub use features::{raw_state, GoalInput, ObsConfig, ObsInput, ScanView, BASE_FEATURES};
 pub use normalizer::Normalizer;
 pub use stack::FrameStack;

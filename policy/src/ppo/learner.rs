@@ -296,7 +296,7 @@ mod tests {
     #[test]
     fn ppo_loss_gradients_match_finite_differences() {
         for enc in [false, true] {
-            let arch = Arch { variant: Variant::Ppo, obs: ObsConfig { sectors: 1 }, latent: 4, hidden: 6, ppo_encoder: enc, ..Arch::default() };
+            let arch = Arch { variant: Variant::Ppo, obs: ObsConfig { sectors: 1, ..Default::default() }, latent: 4, hidden: 6, ppo_encoder: enc, ..Arch::default() };
             let cfg = PpoConfig { entropy_coef: 0.01, clip: 0.3, ..Default::default() };
             let mut ppo = Ppo::<f64>::new(arch.clone(), cfg, 1);
             for v in ppo.policy.mean.layers[2].w.value.iter_mut() {

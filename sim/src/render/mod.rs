@@ -14,6 +14,6 @@ pub mod png;
 pub mod svg;
 
 pub use animate::animate_episode;
-pub use chart::{line_chart, Series};
+pub use chart::{bar_chart, line_chart, BarGroup, Series};
 pub use episode::render_episode;
 pub use png::svg_to_png;

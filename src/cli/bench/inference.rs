@@ -22,7 +22,6 @@ pub struct InferenceBench {
 }
 
 pub fn run(b: InferenceBench) -> Result<()> {
-    use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
     let mut policy = match &b.policy {
         Some(p) => {
             navrl_policy::Policy::from_bundle(&navrl_policy::weights::read_file(p)?, None).with_context(|| format!("loading policy {}", p.display()))?
@@ -34,29 +33,7 @@ pub fn run(b: InferenceBench) -> Result<()> {
         }
     };
     let arch = policy.arch.clone();
-    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
-    let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
-    let sd = arch.obs.state_dim();
-    let mut s = vec![0.0f32; sd];
-    let mut z = vec![0.0f32; 2 * sd];
-    let mut stack = FrameStack::new(sd);
-    let mut lat = Vec::with_capacity(b.decisions);
-    let mut full = Vec::with_capacity(b.decisions);
-    let mut prev = [0.0f32; 2];
-    for k in 0..b.decisions + 2000 {
-        let inp = ObsInput { pose: [k as f32 * 1e-3, 2.0, 0.3], velocity: [0.5, 0.1], goal: [9.0, 9.0], scan, prev_action: prev };
-        let t0 = Instant::now();
-        raw_state(&arch.obs, &inp, &mut s);
-        // The decision proper: stack, normalise, encode, act.
-        let t1 = Instant::now();
-        stack.push(&s, &mut z);
-        prev = policy.decide(&z, prev);
-        let t2 = Instant::now();
-        if k >= 2000 {
-            lat.push((t2 - t1).as_nanos() as f64 / 1e3);
-            full.push((t2 - t0).as_nanos() as f64 / 1e3);
-        }
-    }
+    let (mut lat, mut full, prev) = time_decisions(&mut policy, b.decisions);
     full.sort_by(f64::total_cmp);
     let full_p50 = full[full.len() / 2];
     lat.sort_by(f64::total_cmp);
@@ -71,4 +48,35 @@ pub fn run(b: InferenceBench) -> Result<()> {
         serde_json::json!({"bench": "inference", "p50_us": (p50 * 100.0).round() / 100.0, "p99_us": (p99 * 100.0).round() / 100.0, "p50_with_features_us": (full_p50 * 100.0).round() / 100.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "decisions": lat.len(), "last_action": prev})
     );
     Ok(())
+}
+
+/// Times `n` batch-1 decisions after 2,000 warm-up ones, on a fixed 180-beam scan:
+/// (decision-only latencies, latencies with the raw-state features, in us; last action).
+pub fn time_decisions(policy: &mut navrl_policy::Policy, n: usize) -> (Vec<f64>, Vec<f64>, [f32; 2]) {
+    use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
+    let arch = policy.arch.clone();
+    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
+    let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
+    let sd = arch.obs.state_dim();
+    let mut s = vec![0.0f32; sd];
+    let mut z = vec![0.0f32; 2 * sd];
+    let mut stack = FrameStack::new(sd);
+    let mut lat = Vec::with_capacity(n);
+    let mut full = Vec::with_capacity(n);
+    let mut prev = [0.0f32; 2];
+    for k in 0..n + 2000 {
+        let inp = ObsInput { pose: [k as f32 * 1e-3, 2.0, 0.3], velocity: [0.5, 0.1], goal: [9.0, 9.0], target: [9.0, 9.0], scan, prev_action: prev };
+        let t0 = Instant::now();
+        raw_state(&arch.obs, &inp, &mut s);
+        // The decision proper: stack, normalise, encode, act.
+        let t1 = Instant::now();
+        stack.push(&s, &mut z);
+        prev = policy.decide(&z, prev);
+        let t2 = Instant::now();
+        if k >= 2000 {
+            lat.push((t2 - t1).as_nanos() as f64 / 1e3);
+            full.push((t2 - t0).as_nanos() as f64 / 1e3);
+        }
+    }
+    (lat, full, prev)
 }

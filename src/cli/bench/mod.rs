@@ -51,7 +51,7 @@ impl ArchArgs {
         anyhow::ensure!(!variant.is_ppo(), "the learner benchmark measures DDPG variants");
         Ok(navrl_policy::Arch {
             variant,
-            obs: navrl_policy::obs::ObsConfig { sectors: self.zdim / 2 - navrl_policy::obs::BASE_FEATURES },
+            obs: navrl_policy::obs::ObsConfig { sectors: self.zdim / 2 - navrl_policy::obs::BASE_FEATURES, ..Default::default() },
             latent: self.latent,
             hidden: self.hidden,
             ..Default::default()

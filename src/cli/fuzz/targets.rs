@@ -126,7 +126,7 @@ fn wire_seeds() -> Vec<Vec<u8>> {
 fn decide(ctx: &mut Ctx, scan: &Scan, pose: [f32; 3], velocity: [f32; 2], goal: [f32; 2]) -> String {
     let mut c = Controller::new(RobotConfig::default());
     c.set_policy(ctx.policy.clone());
-    match c.decide(&Observation { pose, velocity, goal, scan, reset: true }) {
+    match c.decide(&Observation { pose, velocity, goal, target: goal, scan, reset: true }) {
         Ok(_) => "command".into(),
         Err(s) => s.label().into(),
     }

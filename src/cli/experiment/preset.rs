@@ -1,0 +1,112 @@
+//! The rows of an experiment: each a visible diff of the default config.
+
+use super::super::config::NavrlConfig;
+use navrl_policy::obs::GoalInput;
+use navrl_policy::Variant;
+
+/// The paper's figures for a row (Tables 5 and 6, section 4.3), where it gives them.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Paper {
+    pub success_pct: Option<f64>,
+    pub path_length: Option<f64>,
+    pub path_cost: Option<f64>,
+    pub latency_s: Option<f64>,
+    pub jitter: Option<f64>,
+    pub convergence_episode: Option<f64>,
+}
+
+pub struct Row {
+    pub name: &'static str,
+    /// What differs from `full`.
+    pub what: &'static str,
+    /// `None`: DWA, which is not trained.
+    pub apply: Option<fn(&mut NavrlConfig)>,
+    pub paper: Paper,
+    /// The table the row belongs to: "5" (baselines), "6" (ablations), "d" (navrl's departures).
+    pub table: &'static str,
+}
+
+fn variant(c: &mut NavrlConfig, v: Variant) {
+    c.arch.variant = v;
+    *c = c.clone().for_variant();
+}
+
+const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
+    Paper { success_pct: Some(success), path_length: None, path_cost: Some(cost), latency_s: Some(latency), jitter: Some(jitter), convergence_episode: None }
+}
+
+pub fn full() -> Row {
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+}
+
+pub fn ddpg() -> Row {
+    Row {
+        name: "ddpg",
+        what: "the paper's DDPG baseline: no encoder, one critic, eq. 6 exactly (no target noise), no beta correction, lambda2 = 0, acting with the online networks",
+        apply: Some(|c| {
+            variant(c, Variant::NoDr);
+            c.arch.beta = 0.0;
+            c.ddpg.lambda2 = 0.0;
+            c.ddpg.twin_critic = false;
+            c.ddpg.target_noise = 0.0;
+            c.ddpg.deploy_target = false;
+        }),
+        paper: Paper { path_length: Some(20.9), ..paper(91.9, 28.8, 0.052, 0.31) },
+        table: "5",
+    }
+}
+
+pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
+    Ok(match preset {
+        "paper" => vec![
+            full(),
+            ddpg(),
+            Row { name: "ppo", what: "PPO (the on-policy baseline)", apply: Some(|c| variant(c, Variant::Ppo)), paper: Paper { path_length: Some(22.7), ..paper(88.8, 31.4, 0.063, 0.38) }, table: "5" },
+            Row { name: "dwa", what: "the Dynamic Window Approach (not trained; deterministic, so one run)", apply: None, paper: Paper::default(), table: "5" },
+            Row { name: "no-dr", what: "no encoder: z goes straight to actor and critic", apply: Some(|c| variant(c, Variant::NoDr)), paper: Paper { convergence_episode: Some(560.0), ..paper(91.8, 27.8, 0.049, 0.27) }, table: "6" },
+            Row { name: "no-gate", what: "the gate fixed at g = 1", apply: Some(|c| variant(c, Variant::NoGate)), paper: Paper { convergence_episode: Some(610.0), ..paper(92.6, 26.9, 0.046, 0.31) }, table: "6" },
+            Row {
+                name: "no-smooth",
+                what: "lambda2 = 0, beta = 0, and no action-change term in the reward",
+                apply: Some(|c| {
+                    variant(c, Variant::NoSmooth);
+                    c.env.reward.smooth = 0.0;
+                }),
+                paper: paper(94.1, 26.1, 0.044, 0.29),
+                table: "6",
+            },
+            Row { name: "state-paper", what: "eq. 1's state: no lidar sector minima (arch.obs.sectors = 0)", apply: Some(|c| c.arch.obs.sectors = 0), paper: Paper::default(), table: "d" },
+            Row { name: "goal-target", what: "the goal features describe the final target, not the carrot (arch.obs.goal = target)", apply: Some(|c| c.arch.obs.goal = GoalInput::Target), paper: Paper::default(), table: "d" },
+            Row {
+                name: "single-critic",
+                what: "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)",
+                apply: Some(|c| {
+                    c.ddpg.twin_critic = false;
+                    c.ddpg.target_noise = 0.0;
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
+        ],
+        // Two rows for the test of the harness itself.
+        "tiny" => vec![full(), ddpg()],
+        other => anyhow::bail!("unknown preset `{other}` (paper, tiny)"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_row_is_a_valid_config_differing_from_full() {
+        let full = NavrlConfig::default();
+        for r in rows("paper").unwrap() {
+            let Some(apply) = r.apply else { continue };
+            let mut c = NavrlConfig::default();
+            apply(&mut c);
+            c.validate().unwrap_or_else(|e| panic!("row {}: {e}", r.name));
+            assert_eq!(r.name == "full", c == full, "row {} must differ from full exactly when it is not full", r.name);
+        }
+    }
+}
