@@ -99,6 +99,26 @@ fn train_tiny_then_eval_and_resume() {
 }
 
 #[test]
+fn an_episode_budget_stops_training_and_paces_validation() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_config(dir.path(), "[run]\nmax_episodes = 60\n[learner]\neval_every_env_steps = 0\neval_every_episodes = 20\neval_scenarios = 1\n");
+    let mut p = Proc::start({
+        let mut c = navrl();
+        c.args(["train", "--quiet", "--config", cfg.to_str().unwrap(), "--runs-dir", dir.path().to_str().unwrap(), "--name", "ep", "--minutes", "3", "--final-eval-scenarios", "0"]);
+        c
+    });
+    assert!(p.finish(Duration::from_secs(200)).success());
+    let stopped = p.json("event", "stopped");
+    assert!(stopped["stopped_by"].as_str().unwrap().starts_with("episode budget"), "{stopped}");
+    // Validation came every 20 episodes, as counted from the workers' stats.
+    let csv = std::fs::read_to_string(dir.path().join("ep/eval.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "episodes").unwrap();
+    let val: Vec<u64> = csv.lines().skip(1).filter(|l| l.starts_with("val,")).map(|l| l.split(',').nth(col).unwrap().parse().unwrap()).collect();
+    assert!(!val.is_empty() && val.windows(2).all(|w| w[1] >= w[0] + 20) && val[0] >= 20, "validation at episodes {val:?}");
+}
+
+#[test]
 fn bad_input_is_refused_with_a_named_error() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");

@@ -70,6 +70,29 @@ impl<T: Real> Actor<T> {
     }
 }
 
+impl<T: Real> Actor<T> {
+    /// dL/dz^ (latent x B) from dL/da, after `forward` on that z^; no weight gradients.
+    /// Allocates: only the joint-loss option (`ddpg.actor_trains_encoder`) needs it.
+    pub fn input_grad(&mut self, da: &DMatrix<T>) -> DMatrix<T> {
+        let scale = T::one() / (T::one() + self.beta);
+        ensure(&mut self.dmu, da.nrows(), da.ncols());
+        for (d, g) in self.dmu.as_mut_slice().iter_mut().zip(da.as_slice().iter()) {
+            *d = *g * scale;
+        }
+        let mut dz = self.body.backward_with(&self.dmu, false, true).clone();
+        if let Some(c) = &mut self.corr {
+            ensure(&mut self.dc, da.nrows(), da.ncols());
+            for ((d, g), t) in self.dc.as_mut_slice().iter_mut().zip(da.as_slice().iter()).zip(self.t.as_slice().iter()) {
+                *d = *g * scale * self.beta * (T::one() - *t * *t);
+            }
+            let mut dx = DMatrix::zeros(0, 0);
+            c.backward(&self.input, &self.dc, Some(&mut dx), false);
+            dz += dx;
+        }
+        dz
+    }
+}
+
 impl<T: Real> Params<T> for Actor<T> {
     fn params(&self) -> Vec<&Param<T>> {
         let mut v = self.body.params();

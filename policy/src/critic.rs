@@ -43,6 +43,12 @@ impl<T: Real> Critic<T> {
         self.body.backward_rows(dq, false, self.latent, self.adim)
     }
 
+    /// dL/d[z^; a] ((latent + adim) x B), no weight gradients: the joint loss's path
+    /// from Q into the encoder.
+    pub fn input_grads(&mut self, dq: &DMatrix<T>) -> &DMatrix<T> {
+        self.body.backward_rows(dq, false, 0, self.latent + self.adim)
+    }
+
     /// Weight gradients, and dL/dz^ (latent x B) when `latent_grad`: the critic's step
     /// (without an encoder z is data, and needs none).
     pub fn backward_latent(&mut self, dq: &DMatrix<T>, latent_grad: bool) -> &DMatrix<T> {

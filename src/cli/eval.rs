@@ -31,7 +31,8 @@ pub struct EvalArgs {
     /// Scenarios of the split (12 legs each).
     #[arg(long, default_value_t = 20)]
     pub scenarios: usize,
-    /// A world file (YAML, possibly over a ROS map); repeatable.
+    /// A world file (YAML, possibly over a ROS map), or a ROS map_server YAML alone
+    /// (12 legs drawn from its free space, the same every time); repeatable.
     #[arg(long)]
     pub world: Vec<PathBuf>,
     /// Run every leg this many times (repetition 0 has the seeds of a training run's
@@ -173,7 +174,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         sets.push(LegSet { name: split.name().into(), scenarios: split_scenarios(split, a.scenarios)? });
     }
     for w in &a.world {
-        let sc = Scenario::load(w).with_context(|| format!("loading world {}", w.display()))?;
+        let sc = Scenario::load_any(w).with_context(|| format!("loading world {}", w.display()))?;
         sets.push(LegSet { name: sc.name.clone(), scenarios: vec![Arc::new(sc)] });
     }
     anyhow::ensure!(!sets.is_empty() || a.field, "no legs: give --split, --world or --field");

@@ -42,11 +42,17 @@ pub struct DdpgConfig {
     pub target_noise: f64,
     /// The clip of that noise.
     pub target_noise_clip: f64,
+    /// The whole of eq. 13 trains the encoder: the actor's part (-Q + lambda2
+    /// smoothness) reaches it through the actor and through the critic's z^ input,
+    /// summed with the TD loss and the L1 term in the critic optimiser's step.
+    /// `false` (the default): the actor's part trains the actor alone, on a detached
+    /// z^ (`ddpg::learner` says why).
+    pub actor_trains_encoder: bool,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false }
     }
 }
 

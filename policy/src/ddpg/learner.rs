@@ -6,6 +6,9 @@
 //! it move the representation to inflate Q instead of improving the policy; the
 //! critic's regression target is the stable signal for a representation (the same
 //! choice as SAC-AE and DrQ). `tests::actor_step_leaves_the_encoder_alone` holds it.
+//! `ddpg.actor_trains_encoder` is the other reading, the whole of eq. 13 into the
+//! encoder (`tests::joint_loss_gradient_reaches_the_encoder`), so that the choice is
+//! measured (`navrl experiment`'s `joint-encoder` row).
 
 use super::config::DdpgConfig;
 use crate::actor::Actor;
@@ -297,6 +300,10 @@ impl<T: Real> Ddpg<T> {
             }
         }
         let total = loss / nf + l1 * zl1;
+        if self.cfg.actor_trains_encoder && enc {
+            let dza = self.actor_loss_latent_grad();
+            self.dz += dza;
+        }
         if let Some(enc) = &mut self.encoder {
             for (d, z) in self.dz.as_mut_slice().iter_mut().zip(self.z.as_slice().iter()) {
                 let s = if *z > T::zero() { T::one() } else if *z < T::zero() { -T::one() } else { T::zero() };
@@ -311,6 +318,26 @@ impl<T: Real> Ddpg<T> {
             z_l1: (zl1 / T::f(self.z.nrows() as f64)).to_f32(),
             ..Default::default()
         }
+    }
+
+    /// d/dz^ of the actor's loss -mean Q(z^, mu(z^)) + lambda2 mean ||mu(z^) - a_{t-1}||^2,
+    /// through the critic's z^ input and through the actor. Weight gradients untouched.
+    fn actor_loss_latent_grad(&mut self) -> DMatrix<T> {
+        let n = self.reward.len();
+        let nf = T::f(n as f64);
+        let l2 = self.lambda2();
+        let a = self.actor.forward(&self.z).clone();
+        self.critic.forward(&self.z, &a);
+        let dq = DMatrix::from_element(1, n, -T::one() / nf);
+        let g = self.critic.input_grads(&dq);
+        let latent = self.z.nrows();
+        let mut dz = g.rows(0, latent).into_owned();
+        let mut da = g.rows(latent, a.nrows()).into_owned();
+        for ((d, a), p) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()) {
+            *d += T::f(2.0) * l2 * (*a - *p) / nf;
+        }
+        dz += self.actor.input_grad(&da);
+        dz
     }
 
     /// Actor loss L = -mean Q(z^, mu(z^)) + lambda2 mean ||mu(z^) - a_{t-1}||^2 on the
@@ -571,6 +598,53 @@ mod tests {
         let moved = (&noisy.a2 - &clean.a2).abs().max();
         assert!(moved > 0.0 && moved <= 0.05 + 1e-12, "{moved}");
         assert!(noisy.a2.iter().all(|a| a.abs() <= 1.0));
+    }
+
+    #[test]
+    fn joint_loss_gradient_reaches_the_encoder() {
+        for variant in [Variant::Full, Variant::NoGate, Variant::NoSmooth] {
+            let arch = small(variant);
+            let cfg = DdpgConfig { lambda1: 0.05, lambda2: 0.3, actor_trains_encoder: true, ..Default::default() };
+            let mut d = Ddpg::<f64>::new(arch.clone(), cfg, 3);
+            sharpen(&mut d);
+            d.load_batch(&batch(&arch, 9, 4));
+            d.learn_normalizer = false;
+            let mut detached = d.clone();
+            detached.cfg.actor_trains_encoder = false;
+            d.critic_step_grads();
+            detached.critic_step_grads();
+            // The critics still learn from the TD loss alone.
+            let cg = |dd: &Ddpg<f64>| dd.critic.params().iter().chain(dd.critic2.as_ref().unwrap().params().iter()).map(|p| p.grad.clone()).collect::<Vec<_>>();
+            assert_eq!(cg(&d), cg(&detached), "{variant:?}: the actor's loss must not train the critics");
+            // The encoder: d/dtheta of TD + L1 + the actor's loss, z^ not detached.
+            let total = |dd: &mut Ddpg<f64>| -> f64 {
+                dd.targets();
+                let z = dd.encoder.as_mut().unwrap().forward(&dd.e, &dd.aprev).clone();
+                let n = z.ncols() as f64;
+                let q = dd.critic.forward(&z, &dd.act).clone();
+                let q2 = dd.critic2.as_mut().unwrap().forward(&z, &dd.act).clone();
+                let td = q.iter().chain(q2.iter()).zip(dd.y.iter().chain(dd.y.iter())).map(|(a, b)| (a - b).powi(2)).sum::<f64>() / n;
+                let l1 = dd.cfg.lambda1 * z.iter().map(|v| v.abs()).sum::<f64>() / n;
+                let a = dd.actor.forward(&z).clone();
+                let qa = dd.critic.forward(&z, &a).clone();
+                let l2 = if Design::of(&dd.arch).smooth { dd.cfg.lambda2 } else { 0.0 };
+                let smooth = a.iter().zip(dd.aprev.iter()).map(|(x, p)| (x - p).powi(2)).sum::<f64>() / n;
+                td + l1 - qa.sum() / n + l2 * smooth
+            };
+            let enc_grads: Vec<DMatrix<f64>> = d.encoder.as_ref().unwrap().params().iter().map(|p| p.grad.clone()).collect();
+            let detached_grads: Vec<DMatrix<f64>> = detached.encoder.as_ref().unwrap().params().iter().map(|p| p.grad.clone()).collect();
+            assert_ne!(enc_grads, detached_grads, "{variant:?}: the actor's loss reaches the encoder");
+            for (k, g) in enc_grads.iter().enumerate() {
+                let v = d.encoder.as_ref().unwrap().params()[k].value.clone();
+                let num = numeric(&v, 1e-6, |x| {
+                    let mut dd = d.clone();
+                    dd.encoder.as_mut().unwrap().params_mut()[k].value.copy_from(x);
+                    total(&mut dd)
+                });
+                let err = crate::gradcheck::max_rel_err(g, &num);
+                assert!(err < 1e-5, "{variant:?} encoder param {k}: joint-loss gradient error {err}");
+            }
+        }
     }
 
     #[test]

@@ -12,7 +12,8 @@ pub struct Series {
     pub band: Vec<(f64, f64, f64)>,
 }
 
-const PALETTE: [&str; 6] = ["#1565c0", "#ef6c00", "#2e7d32", "#6a1b9a", "#c62828", "#00838f"];
+// Ten distinguishable colours (Tableau 10): an experiment has up to ten rows.
+const PALETTE: [&str; 10] = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"];
 
 pub fn palette(i: usize) -> String {
     PALETTE[i % PALETTE.len()].to_string()

@@ -4,10 +4,12 @@
 //! - `file`: the YAML world format.
 //! - `generator`: the paper's 20 m x 20 m training world (Table 3), train/test splits.
 //! - `field`: the 52 m field-test route of section 4.4.
+//! - `mapworld`: a ROS map_server map alone, with legs drawn from its free space.
 
 pub mod field;
 pub mod file;
 pub mod generator;
+pub mod mapworld;
 
 use crate::error::{Result, SimError};
 use crate::geom::Vec2;
@@ -55,6 +57,15 @@ impl Scenario {
     pub fn load(path: &FsPath) -> Result<Scenario> {
         let (wf, dir) = WorldFile::load(path)?;
         Scenario::build(wf, &dir, &path.display().to_string())
+    }
+
+    /// A world file, or a map_server map on its own (`mapworld`).
+    pub fn load_any(path: &FsPath) -> Result<Scenario> {
+        let text = crate::error::read_text(path, 1 << 20)?;
+        if mapworld::is_ros_map(&text) {
+            return mapworld::map_scenario(path);
+        }
+        Scenario::load(path)
     }
 
     /// Builds a scenario, resolving maps relative to `dir`. Fails, naming the leg, if

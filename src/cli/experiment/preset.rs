@@ -77,6 +77,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             },
             Row { name: "state-paper", what: "eq. 1's state: no lidar sector minima (arch.obs.sectors = 0)", apply: Some(|c| c.arch.obs.sectors = 0), paper: Paper::default(), table: "d" },
             Row { name: "goal-target", what: "the goal features describe the final target, not the carrot (arch.obs.goal = target)", apply: Some(|c| c.arch.obs.goal = GoalInput::Target), paper: Paper::default(), table: "d" },
+            Row { name: "joint-encoder", what: "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", apply: Some(|c| c.ddpg.actor_trains_encoder = true), paper: Paper::default(), table: "d" },
             Row {
                 name: "single-critic",
                 what: "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)",
