@@ -47,6 +47,11 @@ fn fmt_tick(v: f64) -> String {
     }
 }
 
+/// The y axis's label, rotated, centred at height `y`.
+fn y_axis_label(svg: &mut Svg, y: f32, label: &str) {
+    svg.raw(&format!(r##"<text x="18" y="{y:.1}" font-family="DejaVu Sans" font-size="12.5" text-anchor="middle" fill="#424242" transform="rotate(-90 18 {y:.1})">{label}</text>"##));
+}
+
 /// An SVG line chart. `y_range` fixes the y axis (e.g. 0..1 for rates).
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series], y_range: Option<(f64, f64)>) -> String {
     let (w, h) = (760.0f32, 440.0f32);
@@ -101,12 +106,7 @@ pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series], 
     }
     svg.text((w / 2.0, 26.0), 16.0, "middle", "#212121", title);
     svg.text(((l + w - r) / 2.0, h - 16.0), 12.5, "middle", "#424242", x_label);
-    svg.raw(&format!(
-        r##"<text x="18" y="{:.1}" font-family="DejaVu Sans" font-size="12.5" text-anchor="middle" fill="#424242" transform="rotate(-90 18 {:.1})">{}</text>"##,
-        (t + h - b) / 2.0,
-        (t + h - b) / 2.0,
-        y_label
-    ));
+    y_axis_label(&mut svg, (t + h - b) / 2.0, y_label);
     svg.finish()
 }
 
@@ -154,12 +154,7 @@ pub fn bar_chart(title: &str, y_label: &str, series: &[&str], groups: &[BarGroup
         svg.text((x + 18.0, h - 20.0), 11.5, "start", "#212121", s);
     }
     svg.text((w / 2.0, 26.0), 16.0, "middle", "#212121", title);
-    svg.raw(&format!(
-        r##"<text x="18" y="{:.1}" font-family="DejaVu Sans" font-size="12.5" text-anchor="middle" fill="#424242" transform="rotate(-90 18 {:.1})">{}</text>"##,
-        (t + h - b) / 2.0,
-        (t + h - b) / 2.0,
-        y_label
-    ));
+    y_axis_label(&mut svg, (t + h - b) / 2.0, y_label);
     svg.finish()
 }
 
