@@ -1,21 +1,33 @@
 //! The embedded lockstep mode with a fixed seed reproduces a run bit for bit: two
 //! runs, two workers each, same seed, byte-identical final weights; another seed
-//! gives other weights.
+//! gives other weights. A lockstep run killed with SIGKILL and resumed from its last
+//! cut ends with the same bytes as one never interrupted, DDPG and PPO alike.
 
 mod util;
 
-use std::time::Duration;
+use std::path::Path;
+use std::time::{Duration, Instant};
 use util::{navrl, write_config, Proc};
 
-fn run(dir: &std::path::Path, name: &str, seed: &str) -> Vec<u8> {
-    let cfg = write_config(dir, "");
+const CUTS: &str = "[run]\nlockstep_cut_every = 2\n[ppo]\nrollout = 256\n";
+
+fn train(dir: &Path, name: &str, seed: &str, updates: u64, variant: &str) -> std::process::Command {
+    let cfg = write_config(dir, CUTS);
     let mut c = navrl();
-    c.args(["train", "--quiet", "--lockstep", "--workers", "2", "--max-updates", "48", "--minutes", "0", "--final-eval-scenarios", "0", "--seed", seed, "--name", name]);
-    c.arg("--config").arg(&cfg).arg("--runs-dir").arg(dir);
-    let mut p = Proc::start(c);
-    assert!(p.finish(Duration::from_secs(120)).success(), "lockstep run {name} failed");
+    c.args(["train", "--quiet", "--lockstep", "--workers", "2", "--minutes", "0", "--final-eval-scenarios", "0", "--variant", variant, "--seed", seed, "--name", name]);
+    c.arg("--max-updates").arg(updates.to_string()).arg("--config").arg(&cfg).arg("--runs-dir").arg(dir);
+    c
+}
+
+fn finish(mut p: Proc, what: &str, updates: u64) -> Proc {
+    assert!(p.finish(Duration::from_secs(180)).success(), "{what} failed");
     let stopped = p.json("event", "stopped");
-    assert_eq!(stopped["updates"].as_u64().unwrap(), 48, "{stopped}");
+    assert_eq!(stopped["updates"].as_u64().unwrap(), updates, "{what}: {stopped}");
+    p
+}
+
+fn run(dir: &Path, name: &str, seed: &str) -> Vec<u8> {
+    finish(Proc::start(train(dir, name, seed, 48, "full")), name, 48);
     std::fs::read(dir.join(name).join("policy.safetensors")).unwrap()
 }
 
@@ -27,4 +39,53 @@ fn same_seed_same_weights_bit_for_bit() {
     assert_eq!(a, b, "lockstep runs with the same seed must give identical weights");
     let c = run(dir.path(), "c", "12");
     assert_ne!(a, c, "another seed gives other weights");
+}
+
+/// The newest round of `run` whose cut has every part (two workers).
+fn complete_cut(run: &Path) -> Option<u64> {
+    let c = navrl_proto::cuts::Cuts { dir: run.join("lockstep"), every: 2 };
+    c.latest_complete(&["w0".to_string(), "w1".to_string()])
+}
+
+/// Trains `updates` updates straight through, and again with a SIGKILL once a cut at
+/// round 3 or later is on disk followed by `--resume`; the final weights must match.
+fn killed_and_resumed(variant: &str, updates: u64, per_round: u64) {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    finish(Proc::start(train(d, "straight", "5", updates, variant)), "the uninterrupted run", updates);
+    let straight = std::fs::read(d.join("straight").join("policy.safetensors")).unwrap();
+
+    // Unbounded, so that it is still running when killed.
+    let p = Proc::start(train(d, "killed", "5", 1_000_000, variant));
+    let run = d.join("killed");
+    let t0 = Instant::now();
+    while complete_cut(&run).is_none_or(|k| k < 3) {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no cut at round 3 or later within 120 s");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // Mid-round, somewhere past the cut.
+    std::thread::sleep(Duration::from_millis(30));
+    p.signal(libc::SIGKILL);
+    drop(p);
+    let k = complete_cut(&run).unwrap();
+    assert!((k - 1) * per_round < updates, "the cut at round {k} leaves nothing to redo");
+
+    let mut c = navrl();
+    c.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0"]).arg("--resume").arg(&run).arg("--max-updates").arg(updates.to_string());
+    let mut resumed = finish(Proc::start(c), "the resumed run", updates);
+    let _ = resumed.finish(Duration::from_secs(1));
+    let again = std::fs::read(run.join("policy.safetensors")).unwrap();
+    assert!(again == straight, "{variant}: resumed from the cut at round {k}, the weights differ from the uninterrupted run's");
+}
+
+#[test]
+fn a_killed_ddpg_lockstep_run_resumes_bit_for_bit() {
+    // 2 workers x 4 envs x 32 steps = 256 transitions a round; 256 x 8 / 256 = 8 updates.
+    killed_and_resumed("full", 96, 8);
+}
+
+#[test]
+fn a_killed_ppo_lockstep_run_resumes_bit_for_bit() {
+    // 256 transitions a round, one PPO update on each rollout of 256.
+    killed_and_resumed("ppo", 14, 1);
 }

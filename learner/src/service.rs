@@ -13,6 +13,7 @@ use crate::core::{bundle_to_weights, LearnerCore};
 use crate::eval::evaluate_policy;
 use anyhow::Context;
 use navrl_policy::{Arch, Bundle};
+use navrl_proto::cuts::Cuts;
 use navrl_proto::{decode, encode, Dims, Keys, LearnerStats, SampleBatch, SampleRequest, Stats, TableKind};
 use navrl_sim::{EnvConfig, Scenario, Summary};
 use serde::{Deserialize, Serialize};
@@ -56,6 +57,12 @@ pub struct LearnerConfig {
     pub stats_interval_ms: u64,
     /// The replay server whose inserts count as environment steps (evaluation times).
     pub replay_id: String,
+    /// Lockstep: where to write the learner's part of each cut (set by `navrl train`).
+    #[serde(skip)]
+    pub cuts: Option<Cuts>,
+    /// Lockstep resume: the cut's learner file to continue from (set by `navrl train`).
+    #[serde(skip)]
+    pub restore: Option<PathBuf>,
 }
 
 impl Default for LearnerConfig {
@@ -74,6 +81,8 @@ impl Default for LearnerConfig {
             lockstep_transitions: 0,
             stats_interval_ms: 1_000,
             replay_id: "replay-0".into(),
+            cuts: None,
+            restore: None,
         }
     }
 }
@@ -282,8 +291,14 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
         let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_millis() as u64).unwrap_or(0);
         core.version = core.version.max(crate::core::version_floor(now));
     }
-    // The first weights (or the resumed ones) go out before any update.
-    let first = core.publish();
+    // The first weights (or the resumed ones) go out before any update. A lockstep
+    // run resumed from a cut sends again the version its workers' next round
+    // follows (a version is a round there).
+    let lockstep_resumed = cfg.lockstep_updates > 0 && core.version > 0;
+    let first = if lockstep_resumed { core.policy_bundle() } else { core.publish() };
+    if cfg.lockstep_updates > 0 && !lockstep_resumed {
+        write_cut(&core, cfg.cuts.as_ref());
+    }
     let mut latest: Vec<u8> = wire(&first);
     let _ = weights_pub.put(latest.clone()).await;
     io.shared.version.store(core.version, Ordering::Relaxed);
@@ -304,13 +319,14 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let upd_env = env_steps.clone();
     let upd_round = round.clone();
     let shared = io.shared.clone();
+    let start = core.updates;
     let updater = std::thread::Builder::new().name("learner-update".into()).spawn(move || -> anyhow::Result<LearnerCore> {
         update_loop(&mut core, &upd_cfg, &io, batch_rx, &weights_tx, &upd_env, &upd_round, t0)?;
         Ok(core)
     })?;
 
     let sampler_stop = Arc::new(AtomicBool::new(false));
-    let sampler = tokio::spawn(sampler_loop(session.clone(), keys.clone(), cfg.clone(), dims, request, batch_tx, round.clone(), sampler_stop.clone()));
+    let sampler = tokio::spawn(sampler_loop(session.clone(), keys.clone(), cfg.clone(), dims, request, batch_tx, round.clone(), start, sampler_stop.clone()));
 
     let mut stats_tick = tokio::time::interval(Duration::from_millis(cfg.stats_interval_ms.max(50)));
     let mut last = LearnerStats::default();
@@ -387,17 +403,20 @@ async fn sampler_loop(
     (batch, table): (u32, TableKind),
     out: std::sync::mpsc::SyncSender<SampleBatch>,
     round: Arc<AtomicU64>,
+    // The first request's index: the updates done so far (a resumed lockstep run
+    // asks for the batches it has not trained on yet).
+    start: u64,
     stop: Arc<AtomicBool>,
 ) {
     let timeout = Duration::from_millis(cfg.query_timeout_ms);
     let lockstep = cfg.lockstep_updates > 0;
     let mut inflight = tokio::task::JoinSet::new();
-    let mut next_index: u64 = 0;
+    let mut next_index: u64 = if lockstep { start } else { 0 };
     let mut warned = 0u64;
     // Lockstep: requests carry seeds and an insert count, and results are forwarded
     // in request order, so the learner sees the same batches whatever the timing.
     let mut ordered: std::collections::BTreeMap<u64, SampleBatch> = Default::default();
-    let mut next_out: u64 = 0;
+    let mut next_out: u64 = next_index;
     let mut retry: std::collections::VecDeque<u64> = Default::default();
     let seed_base = 0x5eed_u64;
     while !stop.load(Ordering::Relaxed) {
@@ -523,7 +542,8 @@ fn update_loop(
         rollbacks
     };
     loop {
-        if io.shared.stop.load(Ordering::Relaxed) && !lockstep {
+        // A resumed run may already be at its budget.
+        if (io.shared.stop.load(Ordering::Relaxed) && !lockstep) || (cfg.max_updates > 0 && core.updates >= cfg.max_updates) {
             break;
         }
         let b = match batches.recv_timeout(Duration::from_millis(200)) {
@@ -586,6 +606,9 @@ fn update_loop(
             }
             good = core.good_state();
             io.shared.version.store(core.version, Ordering::Relaxed);
+            if lockstep {
+                write_cut(core, cfg.cuts.as_ref());
+            }
             let eval = io.shared.last_eval.lock().unwrap().as_ref().map(|r| (r.summary.success_rate, r.env_steps)).unwrap_or((0.0, 0));
             let ls = LearnerStats { updates: core.updates, version: core.version, updates_per_s: ups, critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean, eval_success: eval.0, eval_env_steps: eval.1, rollbacks: io.shared.rollbacks.load(Ordering::Relaxed), presence: Default::default() };
             if weights.blocking_send((bundle, Some(ls))).is_err() {
@@ -637,6 +660,17 @@ fn update_loop(
     Ok(())
 }
 
+/// Lockstep: the learner's part of the cut at round `core.version` (it has just
+/// published that version), when one is due. One that cannot be written is logged.
+fn write_cut(core: &LearnerCore, cuts: Option<&Cuts>) {
+    let Some(cuts) = cuts.filter(|c| c.due(core.version)) else { return };
+    let path = cuts.learner_file(core.version);
+    let b = core.checkpoint(&[]);
+    if let Err(e) = b.verify().map_err(|e| e.to_string()).and_then(|_| navrl_proto::cuts::write_atomic(&path, &b.to_safetensors()).map_err(|e| e.to_string())) {
+        tracing::error!("learner: lockstep cut at round {} not written to {}: {e}", core.version, path.display());
+    }
+}
+
 pub fn best_policy_path(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints").join("best_policy.safetensors")
 }
@@ -673,13 +707,16 @@ pub fn save_checkpoint(core: &LearnerCore, run_dir: &Path, keep: usize) -> anyho
     Ok(latest)
 }
 
+/// Loads a learner from one checkpoint file.
+pub fn load_checkpoint(p: &Path, arch: &Arch) -> anyhow::Result<LearnerCore> {
+    let b = navrl_policy::weights::read_file(p)?;
+    LearnerCore::restore(&b, arch).with_context(|| format!("restoring from {}", p.display()))
+}
+
 /// Loads a learner from `run_dir`'s latest checkpoint, or, when that one is damaged,
 /// from the newest `ckpt-<updates>` that loads.
 pub fn resume(run_dir: &Path, arch: &Arch) -> anyhow::Result<LearnerCore> {
-    let load = |p: &Path| -> anyhow::Result<LearnerCore> {
-        let b = navrl_policy::weights::read_file(p)?;
-        LearnerCore::restore(&b, arch).with_context(|| format!("restoring from {}", p.display()))
-    };
+    let load = |p: &Path| load_checkpoint(p, arch);
     let latest = latest_checkpoint(run_dir);
     match load(&latest) {
         Ok(c) => Ok(c),

@@ -40,7 +40,7 @@ impl NoiseConfig {
 }
 
 /// Noise state of one environment.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NoiseState {
     ou: [f32; 2],
 }

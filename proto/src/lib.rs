@@ -10,9 +10,11 @@
 //! - [`net`]: the Zenoh session configuration shared by all roles.
 //! - [`error`]: why a payload was refused.
 //! - [`auth`]: ed25519-signed weights.
+//! - [`cuts`]: where a lockstep run's consistent cuts live on disk.
 
 pub mod auth;
 pub mod codec;
+pub mod cuts;
 pub mod error;
 pub mod floats;
 pub mod keys;

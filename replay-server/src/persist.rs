@@ -109,9 +109,13 @@ impl Persistence {
 
     /// Serialises the state into a snapshot body.
     pub fn encode_state(st: &State) -> Vec<u8> {
-        let t = &st.table;
+        Self::encode_parts(&st.table, &st.origins, &st.limiter, st.generation)
+    }
+
+    /// `encode_state` of borrowed parts.
+    pub fn encode_parts(t: &Table, origins: &Origins, limiter: &RateLimiter, generation: u64) -> Vec<u8> {
         let mut body = Vec::with_capacity(t.len() * (8 * t.obs_dim + 64) + 4096);
-        for v in [st.generation, t.obs_dim as u64, t.act_dim as u64, t.capacity as u64, t.is_fifo() as u64, t.inserted, t.sampled, st.limiter.inserts, st.limiter.samples, t.len() as u64] {
+        for v in [generation, t.obs_dim as u64, t.act_dim as u64, t.capacity as u64, t.is_fifo() as u64, t.inserted, t.sampled, limiter.inserts, limiter.samples, t.len() as u64] {
             put_u64(&mut body, v);
         }
         for i in 0..t.len() {
@@ -127,7 +131,7 @@ impl Persistence {
             put_u64(&mut body, it.stream);
             put_u64(&mut body, it.step as u64);
         }
-        let origins = serde_json::to_vec(&st.origins).expect("origins serialise");
+        let origins = serde_json::to_vec(origins).expect("origins serialise");
         put_u64(&mut body, origins.len() as u64);
         body.extend_from_slice(&origins);
         body

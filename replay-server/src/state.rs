@@ -10,6 +10,7 @@ use crate::persist::{LoadReport, Persistence, State};
 use crate::wal::{Wal, WalConfig};
 use crate::table::Table;
 use navrl_proto::{decode_unvalidated, Dims, Message, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
+use navrl_proto::cuts::Cuts;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -56,6 +57,12 @@ pub struct ReplayConfig {
     pub retired_limit: usize,
     /// Sample queries waiting at most; beyond it new ones are refused at once.
     pub query_limit: usize,
+    /// Lockstep: transitions per round, and where to write the table's part of each
+    /// cut (set by `navrl train`).
+    #[serde(skip)]
+    pub lockstep_transitions: u64,
+    #[serde(skip)]
+    pub cuts: Option<Cuts>,
 }
 
 impl Default for ReplayConfig {
@@ -78,6 +85,8 @@ impl Default for ReplayConfig {
             origin_idle_s: 600,
             retired_limit: 65_536,
             query_limit: 256,
+            lockstep_transitions: 0,
+            cuts: None,
         }
     }
 }
@@ -434,6 +443,23 @@ impl ReplayState {
         }
     }
 
+    /// Lockstep: once a round's transitions are committed, and before any of that
+    /// round's samples, the table is its part of the round's cut. A cut that cannot
+    /// be written is counted with the snapshot failures and logged; the run goes on.
+    fn write_cut_if_due(&mut self) {
+        let t = self.cfg.lockstep_transitions;
+        let Some(cuts) = self.cfg.cuts.clone() else { return };
+        if t == 0 || self.table.inserted % t != 0 || !cuts.due(self.table.inserted / t) {
+            return;
+        }
+        let round = self.table.inserted / t;
+        let dir = cuts.replay_dir(round);
+        let body = Persistence::encode_parts(&self.table, &self.origins, &self.limiter, 0);
+        if let Err(e) = std::fs::create_dir_all(&dir).map_err(|e| e.to_string()).and_then(|_| Persistence::write_snapshot(&dir, 0, &body).map_err(|e| e.to_string())) {
+            self.snapshot_failed(&format!("lockstep cut at round {round} in {}: {e}", dir.display()));
+        }
+    }
+
     /// Transitions inserted so far plus those staged (lockstep accounting).
     pub fn inserted_with_staged(&self) -> u64 {
         self.table.inserted + self.pending_items as u64
@@ -465,7 +491,11 @@ impl ReplayState {
             if self.inserted_with_staged() < req.wait_for_inserted {
                 return None;
             }
+            let staged = self.pending_items > 0;
             self.commit_staged();
+            if staged {
+                self.write_cut_if_due();
+            }
         } else if self.table.inserted < req.wait_for_inserted {
             return None;
         }

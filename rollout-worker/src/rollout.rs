@@ -6,8 +6,8 @@ use navrl_policy::noise::{NoiseConfig, NoiseState};
 use navrl_policy::obs::{raw_state, FrameStack, ObsConfig, ObsInput, ScanView};
 use navrl_policy::{Arch, Policy};
 use navrl_proto::TransitionBatch;
-use navrl_sim::batch::{BatchEnv, EpisodeSource, ScenarioPool};
-use navrl_sim::{EnvConfig, EpisodeMetrics, Sensors, Split};
+use navrl_sim::batch::{BatchEnv, BatchEnvCut, EpisodeSource, PoolCut, ScenarioPool};
+use navrl_sim::{EnvConfig, EpisodeMetrics, Randomise, Sensors, Split};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -42,11 +42,13 @@ pub struct RolloutConfig {
     /// so a PPO worker waits for the first weights.
     pub warmup_steps: u64,
     pub pool: PoolConfig,
+    /// Training episodes' dynamics drawn from ranges (off by default, as in the paper).
+    pub randomise: Randomise,
 }
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default() }
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default() }
     }
 }
 
@@ -60,6 +62,24 @@ pub fn obs_input<'a>(s: &Sensors<'a>) -> ObsInput<'a> {
         scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
         prev_action: s.prev_action,
     }
+}
+
+/// A rollout's state (see `Rollout::cut`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RolloutCut {
+    pub worker: String,
+    pub epoch: u64,
+    pub pool: PoolCut,
+    pub envs: Vec<BatchEnvCut>,
+    pub stacks: Vec<FrameStack>,
+    pub noise: Vec<NoiseState>,
+    pub obs: Vec<f32>,
+    pub prev: Vec<f32>,
+    pub step_in_episode: Vec<u32>,
+    pub rng: Pcg64Mcg,
+    pub env_steps: u64,
+    pub next_seq: u64,
+    pub episodes: u64,
 }
 
 pub struct Rollout {
@@ -98,10 +118,11 @@ pub struct Rollout {
 impl Rollout {
     /// `stream`/`streams` split the training layouts between workers.
     #[allow(clippy::too_many_arguments)]
-    pub fn new(cfg: RolloutConfig, env: EnvConfig, arch: &Arch, worker: &str, epoch: u64, seed: u64, stream: u64, streams: u64) -> navrl_sim::error::Result<Rollout> {
+    pub fn new(cfg: RolloutConfig, mut env: EnvConfig, arch: &Arch, worker: &str, epoch: u64, seed: u64, stream: u64, streams: u64) -> navrl_sim::error::Result<Rollout> {
         let p = &cfg.pool;
         let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
         let m = cfg.envs.max(1);
+        env.randomise = cfg.randomise.clone();
         let envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env);
         let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
         let mut r = Rollout {
@@ -258,6 +279,53 @@ impl Rollout {
         self.reset_idx = idx;
     }
 
+    /// Everything this rollout would need to go on exactly as it would have: the
+    /// pool and each environment's episode (rebuilt by replaying it), observation
+    /// stacks, noise, RNG and counters. Not the policy (a lockstep round's weights
+    /// come from the learner) nor the recent episodes of the progress stats.
+    pub fn cut(&self) -> Option<RolloutCut> {
+        let (pool, envs) = self.envs.cut()?;
+        Some(RolloutCut {
+            worker: self.worker.clone(),
+            epoch: self.epoch,
+            pool,
+            envs,
+            stacks: self.stacks.clone(),
+            noise: self.noise.clone(),
+            obs: self.obs.clone(),
+            prev: self.prev.clone(),
+            step_in_episode: self.step_in_episode.clone(),
+            rng: self.rng.clone(),
+            env_steps: self.env_steps,
+            next_seq: self.next_seq,
+            episodes: self.episodes,
+        })
+    }
+
+    /// Continues from `cut`, taken of a rollout built with the same configuration.
+    pub fn restore(&mut self, cut: RolloutCut) -> Result<(), String> {
+        let m = self.envs.len();
+        let sizes = [(cut.stacks.len(), m), (cut.noise.len(), m), (cut.obs.len(), m * self.zd), (cut.prev.len(), m * self.ad), (cut.step_in_episode.len(), m)];
+        if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) {
+            return Err(format!("the cut of worker `{}` ({} environments) does not fit worker `{}` with {m}", cut.worker, cut.envs.len(), self.worker));
+        }
+        self.envs.restore(&cut.pool, &cut.envs).map_err(|e| e.to_string())?;
+        self.epoch = cut.epoch;
+        self.stacks = cut.stacks;
+        self.noise = cut.noise;
+        self.obs = cut.obs;
+        self.prev = cut.prev;
+        self.step_in_episode = cut.step_in_episode;
+        self.rng = cut.rng;
+        self.env_steps = cut.env_steps;
+        self.next_seq = cut.next_seq;
+        self.episodes = cut.episodes;
+        // Recent episodes only feed the progress stats; they start again.
+        self.recent.clear();
+        self.finished.clear();
+        Ok(())
+    }
+
     /// An empty batch with this worker's origin filled in.
     pub fn empty_batch(&self) -> TransitionBatch {
         TransitionBatch { worker: self.worker.clone(), epoch: self.epoch, obs_dim: self.zd as u32, act_dim: self.ad as u32, ..Default::default() }
@@ -307,5 +375,51 @@ mod tests {
             assert_eq!(b.logp.len(), if variant.is_ppo() { b.len() } else { 0 }, "{variant:?}");
             check(&arch, &b);
         }
+    }
+
+    #[test]
+    fn a_restored_rollout_continues_exactly_as_the_original() {
+        for variant in [Variant::Full, Variant::Ppo] {
+            let arch = small(variant);
+            // A pool that grows and replaces layouts, episodes that end and restart.
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, ..Default::default() };
+            let make = || Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 9, 7, 0, 1).unwrap();
+            let mut a = make();
+            a.set_policy(policy(&arch, 1));
+            let mut sink = a.empty_batch();
+            // Until episodes have ended and restarted (time-outs at 300 steps, if not before), then into the next ones.
+            while a.episodes < 4 && a.env_steps < 3 * 2000 {
+                a.step(&mut sink);
+            }
+            for _ in 0..37 {
+                a.step(&mut sink);
+            }
+            assert!(a.episodes >= 4, "{variant:?}: episodes must have ended and restarted");
+            let cut = a.cut().expect("a pool rollout can be cut");
+            let json = serde_json::to_vec(&cut).unwrap();
+            let mut b = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 99, 0, 1).unwrap();
+            b.restore(serde_json::from_slice(&json).unwrap()).unwrap();
+            assert_eq!(b.epoch, 9, "the origin comes back");
+            b.set_policy(policy(&arch, 2));
+            a.set_policy(policy(&arch, 2));
+            let (mut ba, mut bb) = (a.empty_batch(), b.empty_batch());
+            for _ in 0..300 {
+                a.step(&mut ba);
+                b.step(&mut bb);
+            }
+            assert_eq!(encode(&ba), encode(&bb), "{variant:?}: the same transitions, bit for bit");
+            assert_eq!((a.env_steps, a.episodes, a.next_seq), (b.env_steps, b.episodes, b.next_seq));
+        }
+    }
+
+    #[test]
+    fn a_cut_of_another_shape_is_refused() {
+        let arch = small(Variant::Full);
+        let cfg = RolloutConfig { envs: 2, pool: PoolConfig { initial: 1, capacity: 2, grow_every: 1000 }, ..Default::default() };
+        let a = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+        let mut b = Rollout::new(RolloutConfig { envs: 3, ..cfg.clone() }, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+        assert!(b.restore(a.cut().unwrap()).unwrap_err().contains("does not fit"));
+        let mut c = Rollout::new(cfg, EnvConfig::default(), &arch, "w1", 1, 7, 0, 1).unwrap();
+        assert!(c.restore(a.cut().unwrap()).is_err(), "another worker's cut");
     }
 }

@@ -15,13 +15,15 @@
 //! when it comes back, or when the watermark stalls, the unacknowledged batches are
 //! sent again and the server's dedup drops what it already has.
 
-use crate::rollout::{Rollout, RolloutConfig};
+use crate::rollout::{Rollout, RolloutConfig, RolloutCut};
 use anyhow::Context;
 use navrl_policy::{Arch, Bundle, Policy};
+use navrl_proto::cuts::Cuts;
 use navrl_proto::{decode, encode, Dims, Keys, Stats, TransitionBatch, Weights, WorkerStats};
 use navrl_sim::EnvConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::future::Future;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -51,11 +53,17 @@ pub struct WorkerConfig {
     /// The replay server whose stats (acknowledgements, flow control) this worker
     /// takes, while its liveliness token is up; other publishers are ignored.
     pub replay_id: String,
+    /// Lockstep: where to write this worker's part of each cut (set by `navrl train`).
+    #[serde(skip)]
+    pub cuts: Option<Cuts>,
+    /// Lockstep resume: the cut file to continue from (set by `navrl train`).
+    #[serde(skip)]
+    pub restore: Option<PathBuf>,
 }
 
 impl Default for WorkerConfig {
     fn default() -> Self {
-        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, drain_ms: 10_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0, replay_id: "replay-0".into() }
+        WorkerConfig { publish_every: 128, buffer_limit: 100_000, resend_after_ms: 4_000, drain_ms: 10_000, stats_interval_ms: 1_000, lockstep_steps: 0, max_env_steps: 0, replay_id: "replay-0".into(), cuts: None, restore: None }
     }
 }
 
@@ -144,7 +152,15 @@ pub async fn run(
 ) -> anyhow::Result<WorkerSummary> {
     navrl_proto::messages::check_id("worker id", &id).map_err(anyhow::Error::msg)?;
     let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
-    let rollout = Rollout::new(rollout_cfg, env_cfg, &arch, &id, epoch, seed, stream.0, stream.1).context("building the worker's environments")?;
+    let mut rollout = Rollout::new(rollout_cfg, env_cfg, &arch, &id, epoch, seed, stream.0, stream.1).context("building the worker's environments")?;
+    if let Some(p) = &cfg.restore {
+        let cut: RolloutCut = serde_json::from_slice(&std::fs::read(p).with_context(|| format!("reading {}", p.display()))?).with_context(|| format!("decoding the cut {}", p.display()))?;
+        rollout.restore(cut).map_err(anyhow::Error::msg).with_context(|| format!("restoring worker {id} from {}", p.display()))?;
+        tracing::info!("worker {id}: continuing from {} at {} env steps", p.display(), rollout.env_steps);
+    }
+    // A restored worker keeps its origin: the replay server's dedup state is its.
+    let epoch = rollout.epoch;
+    let restored_seq = rollout.next_seq;
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     let publisher = session.declare_publisher(keys.transitions(&id)).congestion_control(CongestionControl::Block).await.map_err(z)?;
     let stats_pub = session.declare_publisher(keys.stats("worker", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
@@ -181,7 +197,7 @@ pub async fn run(
 
     let mut unacked: VecDeque<Pending> = VecDeque::new();
     let mut unacked_items = 0usize;
-    let (mut sent, mut resent, mut produced) = (0u64, 0u64, 0u64);
+    let (mut sent, mut resent, mut produced) = (0u64, 0u64, restored_seq);
     let mut acks = Acks::default();
     let mut replay_up = false;
     let mut accepting = true;
@@ -390,6 +406,19 @@ fn worker_stats(id: &str, epoch: u64, ctl: &Control, (sent, resent, acks): (u64,
     }
 }
 
+/// Writes this worker's part of the cut at `round`. A cut that cannot be written is
+/// logged and skipped: the run goes on, and resumes from an earlier cut if it must.
+fn write_cut(rollout: &Rollout, cuts: &Cuts, round: u64) {
+    let path = cuts.worker_file(round, &rollout.worker);
+    let res = match rollout.cut() {
+        Some(c) => serde_json::to_vec(&c).map_err(|e| e.to_string()).and_then(|b| navrl_proto::cuts::write_atomic(&path, &b).map_err(|e| e.to_string())),
+        None => Err("its episode source cannot be cut".into()),
+    };
+    if let Err(e) = res {
+        tracing::error!("worker {}: lockstep cut at round {round} not written to {}: {e}", rollout.worker, path.display());
+    }
+}
+
 /// The environment thread.
 fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut policy_rx: watch::Receiver<Option<Policy>>, out: mpsc::Sender<TransitionBatch>) {
     let mut batch = rollout.empty_batch();
@@ -431,6 +460,9 @@ fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut poli
             if out.blocking_send(full).is_err() {
                 return;
             }
+        }
+        if let Some(cuts) = cfg.cuts.as_ref().filter(|c| round_end && c.due(rollout.env_steps / per_round)) {
+            write_cut(&rollout, cuts, rollout.env_steps / per_round);
         }
     }
     if !batch.is_empty() {

@@ -1,17 +1,25 @@
 //! Many environments stepped together, as a rollout worker runs them, with a source
 //! of episodes that mixes training layouts.
 
-use crate::env::{Env, EnvConfig, StepResult};
+use crate::env::{Env, EnvConfig, EnvCut, StepResult};
 use crate::metrics::EpisodeMetrics;
 use crate::scenario::generator::{generate, splitmix, Split};
 use crate::scenario::Scenario;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
 /// Chooses what the next episode is.
 pub trait EpisodeSource: Send {
     fn next_episode(&mut self) -> (Arc<Scenario>, usize, u64);
+    /// The source as a pool of generated layouts, for cuts.
+    fn as_pool(&self) -> Option<&ScenarioPool> {
+        None
+    }
+    fn as_pool_mut(&mut self) -> Option<&mut ScenarioPool> {
+        None
+    }
 }
 
 /// A fixed scenario, legs in turn.
@@ -39,6 +47,8 @@ impl EpisodeSource for FixedSource {
 pub struct ScenarioPool {
     split: Split,
     pool: Vec<Arc<Scenario>>,
+    /// The generator index of each layout in `pool`.
+    indices: Vec<u64>,
     next_index: u64,
     stride: u64,
     capacity: usize,
@@ -54,6 +64,7 @@ impl ScenarioPool {
         let mut p = ScenarioPool {
             split,
             pool: Vec::new(),
+            indices: Vec::new(),
             next_index: stream,
             stride: streams.max(1),
             capacity: capacity.max(1),
@@ -69,14 +80,42 @@ impl ScenarioPool {
 
     fn add(&mut self) -> crate::error::Result<()> {
         let s = Arc::new(generate(self.split, self.next_index)?);
-        self.next_index += self.stride;
         if self.pool.len() < self.capacity {
             self.pool.push(s);
+            self.indices.push(self.next_index);
         } else {
             let k = self.rng.random_range(0..self.pool.len());
             self.pool[k] = s;
+            self.indices[k] = self.next_index;
         }
+        self.next_index += self.stride;
         Ok(())
+    }
+
+    /// The pool's state: which layouts it holds (they are regenerated from their
+    /// indices, the generator being deterministic) and where its draws are.
+    pub fn cut(&self) -> PoolCut {
+        PoolCut { indices: self.indices.clone(), next_index: self.next_index, since: self.since, rng: self.rng.clone() }
+    }
+
+    /// Rebuilds the pool `cut` describes, with this pool's split, stride and limits.
+    pub fn restore(&mut self, cut: &PoolCut) -> crate::error::Result<()> {
+        if cut.indices.is_empty() || cut.indices.len() > self.capacity {
+            return Err(crate::error::SimError::invalid("pool cut", "indices", format!("{} layouts, want 1..={}", cut.indices.len(), self.capacity)));
+        }
+        self.pool = cut.indices.iter().map(|&i| generate(self.split, i).map(Arc::new)).collect::<crate::error::Result<_>>()?;
+        self.indices = cut.indices.clone();
+        (self.next_index, self.since, self.rng) = (cut.next_index, cut.since, cut.rng.clone());
+        Ok(())
+    }
+
+    /// The layout of generator index `index`, if the pool holds it.
+    pub fn layout(&self, index: u64) -> Option<Arc<Scenario>> {
+        self.indices.iter().position(|&i| i == index).map(|k| self.pool[k].clone())
+    }
+
+    pub fn split(&self) -> Split {
+        self.split
     }
 
     pub fn len(&self) -> usize {
@@ -94,6 +133,12 @@ impl ScenarioPool {
 }
 
 impl EpisodeSource for ScenarioPool {
+    fn as_pool(&self) -> Option<&ScenarioPool> {
+        Some(self)
+    }
+    fn as_pool_mut(&mut self) -> Option<&mut ScenarioPool> {
+        Some(self)
+    }
     fn next_episode(&mut self) -> (Arc<Scenario>, usize, u64) {
         self.since += 1;
         if self.since >= self.grow_every {
@@ -106,6 +151,23 @@ impl EpisodeSource for ScenarioPool {
         let leg = self.rng.random_range(0..s.legs.len());
         (s, leg, self.rng.random())
     }
+}
+
+/// A `ScenarioPool`'s state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PoolCut {
+    pub indices: Vec<u64>,
+    pub next_index: u64,
+    pub since: u32,
+    pub rng: Pcg64Mcg,
+}
+
+/// One environment of a `BatchEnv` mid-episode: its layout's generator index and
+/// the episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BatchEnvCut {
+    pub layout: u64,
+    pub episode: EnvCut,
 }
 
 /// M environments stepped in lockstep.
@@ -169,5 +231,40 @@ impl BatchEnv {
 
     pub fn memory_bytes(&self) -> usize {
         self.envs.iter().map(|e| e.memory_bytes()).sum()
+    }
+
+    /// The episode source as a scenario pool (None for other sources).
+    pub fn pool(&self) -> Option<&ScenarioPool> {
+        self.source.as_pool()
+    }
+
+    /// Every environment's layout and episode (None unless the source is a pool of
+    /// generated layouts).
+    pub fn cut(&self) -> Option<(PoolCut, Vec<BatchEnvCut>)> {
+        let pool = self.source.as_pool()?;
+        let envs = self.envs.iter().map(|e| Some(BatchEnvCut { layout: e.scenario.spec.info.get("index")?.parse().ok()?, episode: e.cut() })).collect::<Option<Vec<_>>>()?;
+        Some((pool.cut(), envs))
+    }
+
+    /// Rebuilds the pool and every environment's episode from a cut.
+    pub fn restore(&mut self, pool: &PoolCut, envs: &[BatchEnvCut]) -> crate::error::Result<()> {
+        let bad = |why: String| crate::error::SimError::invalid("batch cut", "envs", why);
+        if envs.len() != self.envs.len() {
+            return Err(bad(format!("{} environments in the cut, {} here", envs.len(), self.envs.len())));
+        }
+        let p = self.source.as_pool_mut().ok_or_else(|| bad("the episode source is not a scenario pool".into()))?;
+        p.restore(pool)?;
+        for (e, c) in self.envs.iter_mut().zip(envs) {
+            let sc = match p.layout(c.layout) {
+                Some(sc) => sc,
+                None => Arc::new(generate(p.split(), c.layout)?),
+            };
+            if c.episode.leg >= sc.legs.len() {
+                return Err(bad(format!("leg {} of layout {} with {} legs", c.episode.leg, c.layout, sc.legs.len())));
+            }
+            *e = Env::new(sc, e.cfg.clone());
+            e.restore(&c.episode);
+        }
+        Ok(())
     }
 }

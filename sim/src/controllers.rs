@@ -26,11 +26,10 @@ pub trait Controller {
 
 /// Turns a velocity target into the normalised increment that reaches it fastest.
 pub fn increment_towards(env: &Env, v: f32, w: f32) -> [f32; 2] {
-    let sc = &env.scenario;
-    let (dt, r) = (sc.control_period, env.robot());
+    let (dt, r, rc) = (env.control_period(), env.robot(), env.robot_limits());
     [
-        ((v - r.v) / (sc.robot.a_max * dt)).clamp(-1.0, 1.0),
-        ((w - r.w) / (sc.robot.alpha_max * dt)).clamp(-1.0, 1.0),
+        ((v - r.v) / (rc.a_max * dt)).clamp(-1.0, 1.0),
+        ((w - r.w) / (rc.alpha_max * dt)).clamp(-1.0, 1.0),
     ]
 }
 
@@ -39,7 +38,7 @@ fn pursue(env: &Env, p: Vec2) -> [f32; 2] {
     let r = env.robot();
     let d = p - Vec2::new(r.x, r.y);
     let err = wrap_angle(d.y.atan2(d.x) - r.theta);
-    let max = &env.scenario.robot;
+    let max = env.robot_limits();
     increment_towards(env, max.v_max, (3.0 * err).clamp(-max.w_max, max.w_max))
 }
 
@@ -142,9 +141,8 @@ impl Controller for Dwa {
     }
 
     fn act(&mut self, env: &Env) -> [f32; 2] {
-        let sc = &env.scenario;
-        let rc = &sc.robot;
-        let dt = sc.control_period;
+        let rc = env.robot_limits();
+        let dt = env.control_period();
         let s = env.sensors();
         let r = env.robot();
         let p0 = Vec2::new(r.x, r.y);

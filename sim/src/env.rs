@@ -8,7 +8,7 @@ use crate::movers::{BehaviourSpec, Behaviour, Mover, MoverSpec, Surroundings};
 use crate::plan::path::PathTracker;
 use crate::plan::Path;
 use crate::reward::{RewardConfig, RewardTerms};
-use crate::robot::{integrate_arc, RobotState};
+use crate::robot::{integrate_arc, RobotConfig, RobotState};
 use crate::scenario::Scenario;
 use crate::world::QueryScratch;
 use rand::{Rng, RngExt, SeedableRng};
@@ -27,11 +27,90 @@ pub struct EnvConfig {
     pub replan_offset: f32,
     /// Keep per-step trajectories for rendering.
     pub record: bool,
+    /// Per-episode dynamics randomisation. Not read from config files: a rollout
+    /// sets it from `rollout.randomise`, so evaluation always runs the scenario's own
+    /// control period and limits.
+    #[serde(skip)]
+    pub randomise: Randomise,
 }
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        EnvConfig { reward: RewardConfig::default(), lookahead: 1.5, replan_offset: 2.0, record: false }
+        EnvConfig { reward: RewardConfig::default(), lookahead: 1.5, replan_offset: 2.0, record: false, randomise: Randomise::default() }
+    }
+}
+
+/// Ranges drawn uniformly per episode in place of the scenario's values (none by
+/// default: the paper trains at one rate). A robot's control rate and speed limit are
+/// rarely the simulator's, and a policy trained at one control period drives a
+/// different system at another (a full action changes the velocity by `a_max * dt`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Randomise {
+    /// Control period (s), `[lo, hi]`. The episode's time limit stays the scenario's
+    /// (`max_steps` is rescaled) and the per-step reward costs are scaled by
+    /// `dt / control_period`, so that a second costs the same at every rate.
+    pub control_period: Option<[f32; 2]>,
+    /// Linear velocity limit (m/s), `[lo, hi]`.
+    pub v_max: Option<[f32; 2]>,
+}
+
+impl Randomise {
+    pub fn is_off(&self) -> bool {
+        self.control_period.is_none() && self.v_max.is_none()
+    }
+
+    /// Ranges must be finite, ordered and positive.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, r) in [("control_period", self.control_period), ("v_max", self.v_max)] {
+            if let Some([lo, hi]) = r {
+                if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+                    return Err(format!("randomise.{name} = [{lo}, {hi}]: want 0 < lo <= hi, both finite"));
+                }
+            }
+        }
+        if let Some([lo, hi]) = self.control_period {
+            if lo < 0.01 || hi > 1.0 {
+                return Err(format!("randomise.control_period = [{lo}, {hi}]: want within [0.01, 1] s"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// This episode's dynamics: the scenario's, or drawn by `Randomise`.
+#[derive(Clone, Debug)]
+struct Dynamics {
+    dt: f32,
+    robot: RobotConfig,
+    max_steps: u32,
+    /// Scale of the per-step reward costs: dt over the scenario's control period.
+    cost_scale: f32,
+}
+
+impl Dynamics {
+    fn of(sc: &Scenario) -> Dynamics {
+        Dynamics { dt: sc.control_period, robot: sc.robot.clone(), max_steps: sc.max_steps, cost_scale: 1.0 }
+    }
+
+    /// From its own stream of the episode's seed, so that the rest of the episode
+    /// (heading, units, lidar noise) is drawn as without randomisation.
+    fn draw(sc: &Scenario, r: &Randomise, seed: u64) -> Dynamics {
+        let mut d = Dynamics::of(sc);
+        if r.is_off() {
+            return d;
+        }
+        let mut rng = Pcg64Mcg::seed_from_u64(crate::scenario::generator::splitmix(seed ^ 0x6479_6e61_6d69_6373));
+        let mut span = |[lo, hi]: [f32; 2]| if hi > lo { rng.random_range(lo..hi) } else { lo };
+        if let Some(p) = r.control_period {
+            d.dt = span(p);
+            d.cost_scale = d.dt / sc.control_period;
+            d.max_steps = ((sc.max_steps as f32 * sc.control_period / d.dt).round() as u32).max(1);
+        }
+        if let Some(v) = r.v_max {
+            d.robot.v_max = span(v).max(d.robot.v_min.max(0.0) + 0.05);
+        }
+        d
     }
 }
 
@@ -98,6 +177,20 @@ pub struct Env {
     /// The episode's seed and start pose, for the metrics.
     seed: u64,
     start: [f32; 3],
+    dynamics: Dynamics,
+    /// The actions of this episode so far, as given: with the leg and the seed they
+    /// rebuild the episode's exact state (`EnvCut`).
+    actions: Vec<[f32; 2]>,
+}
+
+/// An episode in progress, as little as rebuilds it bit for bit: the simulator is
+/// deterministic given its leg, seed and actions, so replaying them restores every
+/// unit, the lidar noise stream and the metrics, with nothing else to serialise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EnvCut {
+    pub leg: usize,
+    pub seed: u64,
+    pub actions: Vec<[f32; 2]>,
 }
 
 /// Spacing of the collision checks along one step's arc (m).
@@ -134,6 +227,8 @@ impl Env {
             scratch: QueryScratch::default(),
             seed: 0,
             start: [0.0; 3],
+            dynamics: Dynamics::of(&scenario),
+            actions: Vec::new(),
             scenario,
         };
         env.reset(0, 0);
@@ -180,6 +275,9 @@ impl Env {
     }
 
     fn begin(&mut self, leg: usize, start: Vec2, heading: f32, goal: Vec2, guide: Arc<Path>, shortest: f32) {
+        self.dynamics = Dynamics::draw(&self.scenario, &self.cfg.randomise, self.seed);
+        self.actions.clear();
+        self.actions.reserve(self.dynamics.max_steps as usize + 1);
         self.leg = leg;
         self.robot = RobotState { x: start.x, y: start.y, theta: wrap_angle(heading), v: 0.0, w: 0.0 };
         self.start = [start.x, start.y, self.robot.theta];
@@ -302,7 +400,9 @@ impl Env {
                 }
             }
         }
-        Mover::new(spec.shape.clone(), start, heading, speed, behaviour, unit_area)
+        let mut m = Mover::new(spec.shape.clone(), start, heading, speed, behaviour, unit_area);
+        m.yields = spec.yields;
+        m
     }
 
     /// Advances one control period with a normalised action in [-1, 1]^2. A
@@ -311,12 +411,13 @@ impl Env {
         if let Some(o) = self.outcome {
             return StepResult { reward: 0.0, terms: RewardTerms::default(), outcome: Some(o) };
         }
+        self.actions.push(action);
         let a = action.map(|x| if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 });
         let sc = self.scenario.clone();
-        let dt = sc.control_period;
+        let dt = self.dynamics.dt;
         let r = sc.robot.radius;
         let old = self.robot;
-        let mut next = sc.robot.step(&old, a, dt);
+        let mut next = self.dynamics.robot.step(&old, a, dt);
         self.steps += 1;
 
         // Sweep the arc against statics and the units' current bodies.
@@ -350,8 +451,10 @@ impl Env {
                 self.movers[i].step(&env, dt, &mut self.rng, &mut self.scratch);
                 self.bodies[i] = self.movers[i].body.clone();
             }
-            if self.bodies.iter().any(|b| b.distance(pos) < r) {
-                (collided, self.hit) = (Some(pos), Some(Hit::Unit));
+            // Only a unit that does not yield can have walked into the robot.
+            if let Some(i) = self.bodies.iter().position(|b| b.distance(pos) < r) {
+                let hit = if self.movers[i].yields { Hit::Unit } else { Hit::Struck };
+                (collided, self.hit) = (Some(pos), Some(hit));
             }
         }
         self.clearance = self.body_clearance(pos);
@@ -374,13 +477,15 @@ impl Env {
             Some(Outcome::Collision)
         } else if arrived {
             Some(Outcome::Success)
-        } else if self.steps >= sc.max_steps {
+        } else if self.steps >= self.dynamics.max_steps {
             Some(Outcome::Timeout)
         } else {
             None
         };
         let da = [a[0] - self.prev_action[0], a[1] - self.prev_action[1]];
-        let terms = self.cfg.reward.terms(progress, arrived, collided.is_some(), da, self.clearance);
+        let mut terms = self.cfg.reward.terms(progress, arrived, collided.is_some(), da, self.clearance);
+        let k = self.dynamics.cost_scale;
+        (terms.smooth, terms.clearance, terms.time) = (terms.smooth * k, terms.clearance * k, terms.time * k);
         let reward = terms.total();
         let moved = (pos - Vec2::new(old.x, old.y)).length();
         self.metrics.record(moved, wrap_angle(next.theta - old.theta), da, self.clearance, next.v, dt, reward);
@@ -444,6 +549,27 @@ impl Env {
     pub fn robot(&self) -> &RobotState {
         &self.robot
     }
+    /// The episode so far, to rebuild it with `restore` (episodes begun by `reset`).
+    pub fn cut(&self) -> EnvCut {
+        EnvCut { leg: self.leg, seed: self.seed, actions: self.actions.clone() }
+    }
+
+    /// Rebuilds the episode `cut` describes: a reset, then its actions again.
+    pub fn restore(&mut self, cut: &EnvCut) {
+        self.reset(cut.leg, cut.seed);
+        for a in &cut.actions {
+            self.step(*a);
+        }
+    }
+
+    /// This episode's control period (s): the scenario's unless randomised.
+    pub fn control_period(&self) -> f32 {
+        self.dynamics.dt
+    }
+    /// This episode's robot limits: the scenario's unless randomised.
+    pub fn robot_limits(&self) -> &RobotConfig {
+        &self.dynamics.robot
+    }
     pub fn movers(&self) -> &[Mover] {
         &self.movers
     }
@@ -471,7 +597,7 @@ impl Env {
 
     /// Metrics of the episode so far (final once `outcome()` is set).
     pub fn metrics(&self) -> EpisodeMetrics {
-        let dt = self.scenario.control_period;
+        let dt = self.dynamics.dt;
         let mut m = self.metrics.finish(&self.scenario.name, self.leg, self.outcome.unwrap_or(Outcome::Timeout), self.shortest, dt);
         m.hit = self.hit;
         m.seed = self.seed;
@@ -551,5 +677,68 @@ mod tests {
         let r = e.step([f32::NAN, f32::INFINITY]);
         assert!(r.reward.is_finite());
         assert_eq!(e.robot().v, 0.0);
+    }
+
+    #[test]
+    fn randomised_dynamics_stay_in_range_and_keep_the_episode_time_limit() {
+        let sc = scenario();
+        let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]) };
+        r.validate().unwrap();
+        let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
+        let mut plain = Env::new(sc.clone(), EnvConfig::default());
+        let mut dts = vec![];
+        for seed in 0..50 {
+            e.reset(0, seed);
+            plain.reset(0, seed);
+            let (dt, v) = (e.control_period(), e.robot_limits().v_max);
+            assert!((0.05..=0.1).contains(&dt) && (0.6..=0.9).contains(&v), "seed {seed}: dt {dt}, v_max {v}");
+            let limit_s = e.dynamics.max_steps as f32 * dt;
+            assert!((limit_s - sc.max_steps as f32 * sc.control_period).abs() <= dt, "time limit {limit_s} s");
+            // The rest of the episode is drawn as without randomisation.
+            assert_eq!(e.robot().theta.to_bits(), plain.robot().theta.to_bits());
+            assert_eq!(e.movers()[0].pos, plain.movers()[0].pos);
+            dts.push(dt);
+        }
+        assert!(dts.iter().any(|&d| d < 0.065) && dts.iter().any(|&d| d > 0.085), "draws span the range: {dts:?}");
+        // A full forward action changes v by a_max * dt at this episode's dt.
+        e.reset(0, 3);
+        let dt = e.control_period();
+        e.step([1.0, 0.0]);
+        assert!((e.robot().v - sc.robot.a_max * dt).abs() < 1e-5);
+        assert_eq!(plain.control_period(), sc.control_period);
+    }
+
+    #[test]
+    fn randomise_rejects_bad_ranges() {
+        for r in [Randomise { control_period: Some([0.1, 0.05]), v_max: None }, Randomise { control_period: Some([0.0, 0.1]), v_max: None }, Randomise { control_period: None, v_max: Some([f32::NAN, 1.0]) }, Randomise { control_period: Some([0.05, 5.0]), v_max: None }] {
+            assert!(r.validate().is_err(), "{r:?}");
+        }
+    }
+
+    #[test]
+    fn a_unit_that_does_not_yield_walks_into_a_standing_robot_and_is_blamed() {
+        let run = |yields: bool| {
+            let wf = WorldFile::parse(
+                &format!("bounds: [[0, 0], [10, 4]]\nstart: [5, 2, 0]\ngoals: [[9, 2]]\nmovers:\n  - {{shape: {{type: disc, radius: 0.25}}, start: [1, 2], heading: 0, speed: 0.5, behaviours: [{{type: bounce}}], yields: {yields}}}\n"),
+                "t",
+            )
+            .unwrap();
+            let sc = Arc::new(Scenario::build(wf, std::path::Path::new("."), "t").unwrap());
+            let mut e = Env::new(sc, EnvConfig::default());
+            e.reset(0, 1);
+            // The unit's start is moved if it is too close to the robot; it still heads at it.
+            for _ in 0..200 {
+                if e.step([0.0, 0.0]).outcome.is_some() {
+                    break;
+                }
+            }
+            e.metrics()
+        };
+        let m = run(false);
+        assert_eq!((m.outcome, m.hit), (Outcome::Collision, Some(Hit::Struck)));
+        let s = crate::metrics::Summary::of(std::slice::from_ref(&m));
+        assert_eq!((s.struck_rate, s.unit_collision_rate, s.collision_rate), (1.0, 0.0, 1.0));
+        let m = run(true);
+        assert_ne!(m.outcome, Outcome::Collision, "a yielding unit stops short: {:?}", m.hit);
     }
 }

@@ -34,7 +34,7 @@ pub mod rosmap;
 pub mod scenario;
 pub mod world;
 
-pub use env::{Env, EnvConfig, Sensors, StepResult};
+pub use env::{Env, EnvConfig, EnvCut, Randomise, Sensors, StepResult};
 pub use error::SimError;
 pub use geom::Vec2;
 pub use lidar::{LaserScan, LidarConfig};

@@ -46,8 +46,10 @@ pub enum Outcome {
 pub enum Hit {
     /// Walls, static obstacles, the map, or the world's bounds.
     Static,
-    /// A moving unit.
+    /// A moving unit: the robot drove into it.
     Unit,
+    /// A unit that does not yield walked into the robot (caused by the unit).
+    Struck,
 }
 
 impl Outcome {
@@ -217,8 +219,12 @@ pub struct Summary {
     pub episodes: usize,
     pub success_rate: f32,
     pub collision_rate: f32,
-    /// Collisions with moving units (part of `collision_rate`).
+    /// Collisions with moving units (part of `collision_rate`), the robot's doing.
     pub unit_collision_rate: f32,
+    /// Collisions caused by units that do not yield (part of `collision_rate`, not of
+    /// `unit_collision_rate`).
+    #[serde(default)]
+    pub struck_rate: f32,
     pub timeout_rate: f32,
     /// Over successful episodes (a crash is never short or cheap): path length, time
     /// to goal, SPL and path cost.
@@ -248,6 +254,7 @@ impl Summary {
             success_rate: rate(Outcome::Success),
             collision_rate: rate(Outcome::Collision),
             unit_collision_rate: eps.iter().filter(|e| e.hit == Some(Hit::Unit)).count() as f32 / n,
+            struck_rate: eps.iter().filter(|e| e.hit == Some(Hit::Struck)).count() as f32 / n,
             timeout_rate: rate(Outcome::Timeout),
             path_length: Stat::of(ok().map(|e| e.path_length)),
             time_to_goal: Stat::of(ok().map(|e| e.time_s)),
@@ -268,12 +275,12 @@ impl Summary {
     /// A plain-text table row set, for terminals and READMEs.
     pub fn table(rows: &[(&str, &Summary)]) -> String {
         let mut out = String::new();
-        let header = ["controller", "episodes", "success %", "collision %", "timeout %", "path m (succ.)", "SPL (succ.)", "path cost (succ.)", "jitter", "turning rad", "pauses", "curvature 1/m", "jerk m/s3", "min clear m"];
+        let header = ["controller", "episodes", "success %", "collision %", "struck %", "timeout %", "path m (succ.)", "SPL (succ.)", "path cost (succ.)", "jitter", "turning rad", "pauses", "curvature 1/m", "jerk m/s3", "min clear m"];
         out.push_str(&format!("| {} |\n|{}\n", header.join(" | "), "---|".repeat(header.len())));
         for (name, s) in rows {
             out.push_str(&format!(
-                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} ± {:.1} | {:.3} | {:.1} ± {:.1} | {:.3} | {:.1} | {:.2} | {:.2} | {:.1} | {:.2} |\n",
-                name, s.episodes, 100.0 * s.success_rate, 100.0 * s.collision_rate, 100.0 * s.timeout_rate,
+                "| {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} ± {:.1} | {:.3} | {:.1} ± {:.1} | {:.3} | {:.1} | {:.2} | {:.2} | {:.1} | {:.2} |\n",
+                name, s.episodes, 100.0 * s.success_rate, 100.0 * s.collision_rate, 100.0 * s.struck_rate, 100.0 * s.timeout_rate,
                 s.path_length.mean, s.path_length.std, s.spl.mean, s.path_cost.mean, s.path_cost.std,
                 s.jitter.mean, s.turning.mean, s.pauses.mean, s.curvature.mean, s.jerk.mean, s.min_clearance.mean
             ));

@@ -1,8 +1,10 @@
 //! Dynamic disturbance units: moving discs and boxes with simple behaviours.
 //!
 //! Movers never enter static geometry, never leave their area, never overlap each
-//! other, and stop short of the robot (a yield margin): a collision is always the
-//! robot driving into something, which keeps every failure avoidable.
+//! other, and stop short of the robot (a yield margin): a collision is then always the
+//! robot driving into something, which keeps every failure avoidable. A unit marked
+//! `yields: false` (evaluation worlds only; the generator never makes one) walks on
+//! regardless, and a collision it causes is counted apart (`Hit::Struck`).
 
 use crate::geom::{wrap_angle, Obstacle, Rect, Vec2};
 use crate::world::{QueryScratch, World};
@@ -105,6 +107,16 @@ pub struct MoverSpec {
     /// Region the unit stays in; the world bounds when absent.
     #[serde(default)]
     pub area: Option<[[f32; 2]; 2]>,
+    /// Whether the unit stops short of the robot (the default).
+    #[serde(default = "yields_by_default", skip_serializing_if = "is_true")]
+    pub yields: bool,
+}
+
+fn yields_by_default() -> bool {
+    true
+}
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// Behaviour state during an episode.
@@ -141,6 +153,8 @@ pub struct Mover {
     pub area: Rect,
     /// Velocity over the last step (m/s), for planners that extrapolate.
     pub velocity: Vec2,
+    /// Stops short of the robot (see the module docs).
+    pub yields: bool,
     t: f32,
 }
 
@@ -160,7 +174,7 @@ pub struct Surroundings<'a> {
 impl Mover {
     pub fn new(shape: MoverShape, pos: Vec2, heading: f32, speed: f32, behaviour: Behaviour, area: Rect) -> Mover {
         let body = body_at(&shape, pos, heading);
-        Mover { shape, body, pos, heading, speed, behaviour, area, velocity: Vec2::ZERO, t: 0.0 }
+        Mover { shape, body, pos, heading, speed, behaviour, area, velocity: Vec2::ZERO, yields: true, t: 0.0 }
     }
 
     /// Whether this unit could stand at `(p, heading)`.
@@ -178,7 +192,7 @@ impl Mover {
             MoverShape::Disc { radius } => env.world.disc_collides(p, radius),
             MoverShape::Box { .. } => env.world.obstacle_collides(&body, scratch),
         };
-        if statics_hit || body.distance(env.robot) < env.robot_radius + YIELD_MARGIN {
+        if statics_hit || (self.yields && body.distance(env.robot) < env.robot_radius + YIELD_MARGIN) {
             return false;
         }
         env.others.iter().enumerate().all(|(j, o)| {

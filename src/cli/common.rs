@@ -52,7 +52,11 @@ pub fn now_epoch() -> u64 {
 /// test scenarios it evaluates on (none when evaluation is off). Shared by `navrl train`
 /// and `navrl learner`.
 pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path, resume: bool, shared: std::sync::Arc<navrl_learner::service::LearnerShared>) -> anyhow::Result<(navrl_learner::core::LearnerCore, navrl_learner::service::LearnerIo)> {
-    let core = if resume { navrl_learner::service::resume(run_dir, &cfg.arch)? } else { navrl_learner::core::LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
+    let core = if let Some(p) = &cfg.learner.restore {
+        navrl_learner::service::load_checkpoint(p, &cfg.arch)?
+    } else if resume {
+        navrl_learner::service::resume(run_dir, &cfg.arch)?
+    } else { navrl_learner::core::LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
     if resume {
         // The best policy so far, and its score: a resumed run keeps it unless it does better.
         let best = navrl_learner::service::BestPolicy::load(&navrl_learner::service::best_policy_path(run_dir))?;

@@ -32,13 +32,17 @@ pub struct RunConfig {
     /// a fixed number of updates per round; same seed, same weights, bit for bit.
     pub lockstep: bool,
     pub lockstep_steps: u64,
+    /// Lockstep: a consistent cut (every worker, the replay table, the learner) every
+    /// this many rounds, under `<run>/lockstep/`; `--resume` continues from the newest
+    /// one bit for bit. The two newest are kept.
+    pub lockstep_cut_every: u64,
     /// Scenarios of the held-out test split in the final evaluation (12 legs each).
     pub final_eval_scenarios: usize,
 }
 
 impl Default for RunConfig {
     fn default() -> Self {
-        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 27.0, max_episodes: 0, lockstep: false, lockstep_steps: 32, final_eval_scenarios: 20 }
+        RunConfig { name: "default".into(), seed: 1, workers: 1, minutes: 27.0, max_episodes: 0, lockstep: false, lockstep_steps: 32, lockstep_cut_every: 100, final_eval_scenarios: 20 }
     }
 }
 
@@ -97,6 +101,10 @@ impl NavrlConfig {
         pos("ppo.lr", self.ppo.lr)?;
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
             return Err(format!("`ppo.rollout` must be in 1..=65536, got {}", self.ppo.rollout));
+        }
+        self.rollout.randomise.validate().map_err(|e| format!("rollout.{e}"))?;
+        if self.run.lockstep_cut_every == 0 {
+            return Err("`run.lockstep_cut_every` must be at least 1".into());
         }
         if self.rollout.envs == 0 {
             return Err("`rollout.envs` must be at least 1".into());

@@ -32,8 +32,9 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 20)]
     pub scenarios: usize,
     /// A world file (YAML, possibly over a ROS map), or a ROS map_server YAML alone
-    /// (12 legs drawn from its free space, the same every time); repeatable.
-    #[arg(long)]
+    /// (12 legs drawn from its free space, the same every time); repeatable, and
+    /// takes several (`--world worlds/suite/*.yaml`).
+    #[arg(long, num_args = 1..)]
     pub world: Vec<PathBuf>,
     /// Run every leg this many times (repetition 0 has the seeds of a training run's
     /// final evaluation).
@@ -141,10 +142,15 @@ pub fn load_policy(path: &std::path::Path) -> anyhow::Result<Policy> {
     Policy::from_bundle(&bundle, None).with_context(|| format!("loading {}", path.display()))
 }
 
-/// A short label for a weights file: its run directory for `runs/<name>/policy.safetensors`.
+/// A short label for a weights file: its run directory for `runs/<name>/policy.safetensors`
+/// and `runs/<name>/checkpoints/best_policy.safetensors`.
 fn label(path: &std::path::Path) -> String {
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    match (stem.as_str(), path.parent().and_then(|p| p.file_name())) {
+    let mut dir = path.parent();
+    if dir.and_then(|d| d.file_name()).is_some_and(|n| n == "checkpoints") {
+        dir = dir.and_then(|d| d.parent());
+    }
+    match (stem.as_str(), dir.and_then(|p| p.file_name())) {
         ("policy" | "best_policy" | "last_policy" | "latest", Some(dir)) => format!("{}/{}", dir.to_string_lossy(), stem),
         _ => stem,
     }
@@ -202,4 +208,17 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     println!("{}", serde_json::json!({"seeds": a.seeds, "sets": json}));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::label;
+    use std::path::Path;
+
+    #[test]
+    fn labels_name_the_run() {
+        assert_eq!(label(Path::new("runs/a/policy.safetensors")), "a/policy");
+        assert_eq!(label(Path::new("x/runs/full-s2/checkpoints/best_policy.safetensors")), "full-s2/best_policy");
+        assert_eq!(label(Path::new("w/mine.safetensors")), "mine");
+    }
 }

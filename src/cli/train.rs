@@ -205,13 +205,38 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     let peer_net = NetConfig { mode: Some("peer".into()), listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![endpoint.clone()], ..base };
     if cfg.run.lockstep {
         let (t, u) = lockstep_plan(&cfg);
+        // PPO trains on whole rollouts: a round must hold a whole number of them.
+        if cfg.arch.variant.is_ppo() && t % cfg.ppo.rollout as u64 != 0 {
+            anyhow::bail!("lockstep PPO: a round's {t} transitions (workers {} x rollout.envs {} x run.lockstep_steps {}) are not a whole number of ppo.rollout = {} (set ppo.rollout to a divisor of {t})", cfg.run.workers, cfg.rollout.envs, cfg.run.lockstep_steps, cfg.ppo.rollout);
+        }
         cfg.replay.lockstep = true;
         cfg.worker.lockstep_steps = cfg.run.lockstep_steps;
         cfg.learner.lockstep_transitions = t;
         cfg.learner.lockstep_updates = u;
+        cfg.replay.lockstep_transitions = t;
         tracing::info!("lockstep: {t} transitions and {u} updates per round");
     }
     cfg.replay.data_dir = Some(run_dir.join("replay"));
+    let worker_ids: Vec<String> = (0..cfg.run.workers).map(|w| format!("w{w}")).collect();
+    let cuts = cfg.run.lockstep.then(|| navrl_proto::cuts::Cuts { dir: run_dir.join("lockstep"), every: cfg.run.lockstep_cut_every });
+    if let Some(c) = &cuts {
+        (cfg.replay.cuts, cfg.learner.cuts, cfg.worker.cuts) = (Some(c.clone()), Some(c.clone()), Some(c.clone()));
+    }
+    let mut worker_restore: Vec<Option<PathBuf>> = vec![None; cfg.run.workers];
+    if let (true, Some(c)) = (resume, &cuts) {
+        anyhow::ensure!(roles.replay && roles.learner && roles.workers, "a lockstep run resumes with every role in this process");
+        let k = c.latest_complete(&worker_ids).with_context(|| format!("no complete lockstep cut in {} to resume from (one is written every {} rounds)", c.dir.display(), c.every))?;
+        // What the replay server stored after the cut is redone, bit for bit, from it.
+        let data = run_dir.join("replay");
+        if data.exists() {
+            std::fs::remove_dir_all(&data).with_context(|| format!("clearing {} (the cut holds the table)", data.display()))?;
+        }
+        std::fs::create_dir_all(&data)?;
+        std::fs::copy(c.replay_dir(k).join("snapshot.bin"), data.join("snapshot.bin")).with_context(|| format!("restoring the replay table of round {k}"))?;
+        cfg.learner.restore = Some(c.learner_file(k));
+        worker_restore = worker_ids.iter().map(|w| Some(c.worker_file(k, w))).collect();
+        tracing::info!("lockstep: resuming from the cut at round {k} in {}", c.round_dir(k).display());
+    }
 
     // The monitor session sees every role come and go (liveliness) and their stats.
     let monitor = open_session(if roles.replay { &replay_net } else { &peer_net }).await.context("opening the first session")?;
@@ -254,9 +279,10 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             sessions.push(s.clone());
             let (tx, rx) = tokio::sync::oneshot::channel::<()>();
             worker_stops.push(tx);
-            let id = format!("w{w}");
+            let id = worker_ids[w].clone();
+            let wcfg = navrl_worker::WorkerConfig { restore: worker_restore[w].clone(), ..cfg.worker.clone() };
             let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ ((w as u64) << 32) ^ if cfg.run.lockstep { 0 } else { epoch });
-            workers.push(tokio::spawn(navrl_worker::run(s, cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), trust.clone(), async move {
+            workers.push(tokio::spawn(navrl_worker::run(s, wcfg, cfg.rollout.clone(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), trust.clone(), async move {
                 let _ = rx.await;
             })));
         }
@@ -307,6 +333,9 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
         }
         if budget.is_some_and(|b| t0.elapsed() >= b) {
             break "time budget".to_string();
+        }
+        if let Some(c) = &cuts {
+            c.prune(&worker_ids, 2);
         }
         if learner.as_ref().is_some_and(|l| l.is_finished()) {
             break "learner finished".to_string();

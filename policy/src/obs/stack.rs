@@ -1,7 +1,7 @@
 //! Two-step stacking, z = [s_t, s_{t-1}] (eq. 3). At the first step of an episode
 //! there is no s_{t-1}: it is taken equal to s_t.
 
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FrameStack {
     prev: Vec<f32>,
     fresh: bool,

@@ -34,7 +34,7 @@ fn door(horizontal_wall: bool, fixed: f32, from: f32, to: f32, c: f32, width: f3
 }
 
 fn mover(shape: MoverShape, start: [f32; 2], speed: [f32; 2], behaviours: Vec<BehaviourSpec>, area: [[f32; 2]; 2]) -> MoverSpec {
-    MoverSpec { shape, start, heading: None, speed: Span::Range(speed), behaviours, area: Some(area) }
+    MoverSpec { shape, start, heading: None, speed: Span::Range(speed), behaviours, area: Some(area), yields: true }
 }
 
 /// The field-test world as a file.

@@ -496,6 +496,7 @@ fn place_movers<R: Rng>(world: &World, cfg: &GenConfig, split: Split, areas: &[R
             speed: Span::Range(speeds),
             behaviours: split.behaviours(),
             area: Some([[area.min.x, area.min.y], [area.max.x, area.max.y]]),
+            yields: true,
         });
     }
     out

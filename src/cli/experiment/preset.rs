@@ -39,6 +39,10 @@ pub fn full() -> Row {
     Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
+pub fn dwa() -> Row {
+    Row { name: "dwa", what: "the Dynamic Window Approach (not trained; deterministic, so one run)", apply: None, paper: Paper::default(), table: "5" }
+}
+
 pub fn ddpg() -> Row {
     Row {
         name: "ddpg",
@@ -62,7 +66,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             ddpg(),
             Row { name: "ppo", what: "PPO (the on-policy baseline)", apply: Some(|c| variant(c, Variant::Ppo)), paper: Paper { path_length: Some(22.7), ..paper(88.8, 31.4, 0.063, 0.38) }, table: "5" },
-            Row { name: "dwa", what: "the Dynamic Window Approach (not trained; deterministic, so one run)", apply: None, paper: Paper::default(), table: "5" },
+            dwa(),
             Row { name: "no-dr", what: "no encoder: z goes straight to actor and critic", apply: Some(|c| variant(c, Variant::NoDr)), paper: Paper { convergence_episode: Some(560.0), ..paper(91.8, 27.8, 0.049, 0.27) }, table: "6" },
             Row { name: "no-gate", what: "the gate fixed at g = 1", apply: Some(|c| variant(c, Variant::NoGate)), paper: Paper { convergence_episode: Some(610.0), ..paper(92.6, 26.9, 0.046, 0.31) }, table: "6" },
             Row {
@@ -89,9 +93,43 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 table: "d",
             },
         ],
+        // The sim-to-robot gap: training at one control rate, driving at another.
+        "robot" => vec![
+            full(),
+            Row { name: "rate-dr", what: "training episodes at a control period drawn from [0.05, 0.1] s (rollout.randomise.control_period)", apply: Some(|c| c.rollout.randomise.control_period = Some([0.05, 0.1])), paper: Paper::default(), table: "d" },
+            Row {
+                name: "robot-dr",
+                what: "rate-dr, and the speed limit drawn from [0.7, 1.0] m/s (rollout.randomise.v_max)",
+                apply: Some(|c| {
+                    c.rollout.randomise.control_period = Some([0.05, 0.1]);
+                    c.rollout.randomise.v_max = Some([0.7, 1.0]);
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
+        ],
+        // Against the two failures of `full`: collisions with units (the reward's safety
+        // terms) and seeds whose policy never leaves its start (a longer warm-up).
+        "safety" => vec![
+            full(),
+            Row { name: "warmup-20k", what: "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", apply: Some(|c| c.rollout.warmup_steps = 20_000), paper: Paper::default(), table: "d" },
+            Row { name: "collision-40", what: "twice the collision penalty (env.reward.collision = -40)", apply: Some(|c| c.env.reward.collision = -40.0), paper: Paper::default(), table: "d" },
+            Row {
+                name: "clearance-wide",
+                what: "the clearance penalty from 0.8 m instead of 0.4 m, weight 0.5 instead of 0.3 (env.reward.clearance_margin, clearance)",
+                apply: Some(|c| {
+                    c.env.reward.clearance_margin = 0.8;
+                    c.env.reward.clearance = 0.5;
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
+        ],
+        // The default config beside DWA, on the same episodes: the baseline of a change.
+        "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
-        other => anyhow::bail!("unknown preset `{other}` (paper, tiny)"),
+        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, default, tiny)"),
     })
 }
 
@@ -102,7 +140,7 @@ mod tests {
     #[test]
     fn every_row_is_a_valid_config_differing_from_full() {
         let full = NavrlConfig::default();
-        for r in rows("paper").unwrap() {
+        for r in ["paper", "robot", "safety"].iter().flat_map(|p| rows(p).unwrap()) {
             let Some(apply) = r.apply else { continue };
             let mut c = NavrlConfig::default();
             apply(&mut c);
