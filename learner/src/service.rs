@@ -249,16 +249,7 @@ fn csv_row(r: &EvalRow) -> String {
     )
 }
 
-/// Writes `bytes` to `path` atomically (temp file, sync, rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
-}
+pub use navrl_proto::cuts::write_atomic;
 
 pub fn latest_checkpoint(run_dir: &Path) -> PathBuf {
     run_dir.join("checkpoints").join("latest.safetensors")
@@ -665,10 +656,16 @@ fn update_loop(
 fn write_cut(core: &LearnerCore, cuts: Option<&Cuts>) {
     let Some(cuts) = cuts.filter(|c| c.due(core.version)) else { return };
     let path = cuts.learner_file(core.version);
-    let b = core.checkpoint(&[]);
-    if let Err(e) = b.verify().map_err(|e| e.to_string()).and_then(|_| navrl_proto::cuts::write_atomic(&path, &b.to_safetensors()).map_err(|e| e.to_string())) {
-        tracing::error!("learner: lockstep cut at round {} not written to {}: {e}", core.version, path.display());
+    if let Err(e) = checkpoint_bytes(core).and_then(|b| Ok(write_atomic(&path, &b)?)) {
+        tracing::error!("learner: lockstep cut at round {} not written to {}: {e:#}", core.version, path.display());
     }
+}
+
+/// The learner's state as a checkpoint file, refused when anything in it is not finite.
+fn checkpoint_bytes(core: &LearnerCore) -> anyhow::Result<Vec<u8>> {
+    let b = core.checkpoint(&[]);
+    b.verify().with_context(|| format!("refusing to checkpoint update {}", core.updates))?;
+    Ok(b.to_safetensors())
 }
 
 pub fn best_policy_path(run_dir: &Path) -> PathBuf {
@@ -693,9 +690,7 @@ fn checkpoints(dir: &Path) -> Vec<(u64, PathBuf)> {
 pub fn save_checkpoint(core: &LearnerCore, run_dir: &Path, keep: usize) -> anyhow::Result<PathBuf> {
     let dir = run_dir.join("checkpoints");
     std::fs::create_dir_all(&dir)?;
-    let b = core.checkpoint(&[]);
-    b.verify().with_context(|| format!("refusing to checkpoint update {}", core.updates))?;
-    let bytes = b.to_safetensors();
+    let bytes = checkpoint_bytes(core)?;
     let ckpt = dir.join(format!("ckpt-{}.safetensors", core.updates));
     write_atomic(&ckpt, &bytes).with_context(|| format!("writing {}", ckpt.display()))?;
     let latest = latest_checkpoint(run_dir);

@@ -448,11 +448,11 @@ impl ReplayState {
     /// be written is counted with the snapshot failures and logged; the run goes on.
     fn write_cut_if_due(&mut self) {
         let t = self.cfg.lockstep_transitions;
-        let Some(cuts) = self.cfg.cuts.clone() else { return };
-        if t == 0 || self.table.inserted % t != 0 || !cuts.due(self.table.inserted / t) {
+        let Some(cuts) = &self.cfg.cuts else { return };
+        let round = self.table.inserted / t.max(1);
+        if t == 0 || self.table.inserted % t != 0 || !cuts.due(round) {
             return;
         }
-        let round = self.table.inserted / t;
         let dir = cuts.replay_dir(round);
         let body = Persistence::encode_parts(&self.table, &self.origins, &self.limiter, 0);
         if let Err(e) = std::fs::create_dir_all(&dir).map_err(|e| e.to_string()).and_then(|_| Persistence::write_snapshot(&dir, 0, &body).map_err(|e| e.to_string())) {

@@ -461,8 +461,11 @@ fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut poli
                 return;
             }
         }
-        if let Some(cuts) = cfg.cuts.as_ref().filter(|c| round_end && c.due(rollout.env_steps / per_round)) {
-            write_cut(&rollout, cuts, rollout.env_steps / per_round);
+        if let Some(cuts) = cfg.cuts.as_ref().filter(|_| round_end) {
+            let round = rollout.env_steps / per_round;
+            if cuts.due(round) {
+                write_cut(&rollout, cuts, round);
+            }
         }
     }
     if !batch.is_empty() {

@@ -233,11 +233,6 @@ impl BatchEnv {
         self.envs.iter().map(|e| e.memory_bytes()).sum()
     }
 
-    /// The episode source as a scenario pool (None for other sources).
-    pub fn pool(&self) -> Option<&ScenarioPool> {
-        self.source.as_pool()
-    }
-
     /// Every environment's layout and episode (None unless the source is a pool of
     /// generated layouts).
     pub fn cut(&self) -> Option<(PoolCut, Vec<BatchEnvCut>)> {

@@ -108,13 +108,10 @@ pub struct MoverSpec {
     #[serde(default)]
     pub area: Option<[[f32; 2]; 2]>,
     /// Whether the unit stops short of the robot (the default).
-    #[serde(default = "yields_by_default", skip_serializing_if = "is_true")]
+    #[serde(default = "crate::scenario::file::yes", skip_serializing_if = "is_true")]
     pub yields: bool,
 }
 
-fn yields_by_default() -> bool {
-    true
-}
 fn is_true(b: &bool) -> bool {
     *b
 }

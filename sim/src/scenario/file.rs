@@ -59,7 +59,7 @@ pub enum StaticSpec {
     },
 }
 
-fn yes() -> bool {
+pub(crate) fn yes() -> bool {
     true
 }
 fn default_period() -> f32 {
