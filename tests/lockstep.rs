@@ -1,7 +1,8 @@
 //! The embedded lockstep mode with a fixed seed reproduces a run bit for bit: two
 //! runs, two workers each, same seed, byte-identical final weights; another seed
 //! gives other weights. A lockstep run killed with SIGKILL and resumed from its last
-//! cut ends with the same bytes as one never interrupted, DDPG and PPO alike.
+//! cut ends with the same bytes as one never interrupted, DDPG and PPO alike, and from
+//! the cut before when the newest one's replay table is damaged.
 
 mod util;
 
@@ -49,7 +50,9 @@ fn complete_cut(run: &Path) -> Option<u64> {
 
 /// Trains `updates` updates straight through, and again with a SIGKILL once a cut at
 /// round 3 or later is on disk followed by `--resume`; the final weights must match.
-fn killed_and_resumed(variant: &str, updates: u64, per_round: u64) {
+/// With `damage`, the newest cut's replay snapshot has one byte flipped before the
+/// resume, which must then continue from the cut before it.
+fn killed_and_resumed(variant: &str, updates: u64, per_round: u64, damage: bool) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     finish(Proc::start(train(d, "straight", "5", updates, variant)), "the uninterrupted run", updates);
@@ -59,20 +62,33 @@ fn killed_and_resumed(variant: &str, updates: u64, per_round: u64) {
     let p = Proc::start(train(d, "killed", "5", 1_000_000, variant));
     let run = d.join("killed");
     let t0 = Instant::now();
-    while complete_cut(&run).is_none_or(|k| k < 3) {
-        assert!(t0.elapsed() < Duration::from_secs(120), "no cut at round 3 or later within 120 s");
+    let first = if damage { 5 } else { 3 };
+    while complete_cut(&run).is_none_or(|k| k < first) {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no cut at round {first} or later within 120 s");
         std::thread::sleep(Duration::from_millis(5));
     }
     // Mid-round, somewhere past the cut.
     std::thread::sleep(Duration::from_millis(30));
     p.signal(libc::SIGKILL);
     drop(p);
-    let k = complete_cut(&run).unwrap();
+    let mut k = complete_cut(&run).unwrap();
+    if damage {
+        let snap = run.join("lockstep").join(format!("round-{k:08}")).join("replay").join("snapshot.bin");
+        let mut b = std::fs::read(&snap).unwrap();
+        let mid = b.len() / 2;
+        b[mid] ^= 0x40;
+        std::fs::write(&snap, b).unwrap();
+        k -= 2;
+        assert!(run.join("lockstep").join(format!("round-{k:08}")).is_dir(), "the cut before the damaged one is kept");
+    }
     assert!((k - 1) * per_round < updates, "the cut at round {k} leaves nothing to redo");
 
     let mut c = navrl();
     c.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0"]).arg("--resume").arg(&run).arg("--max-updates").arg(updates.to_string());
     let mut resumed = finish(Proc::start(c), "the resumed run", updates);
+    let from = resumed.json("event", "resumed");
+    assert_eq!(from["round"].as_u64(), Some(k), "{from}");
+    assert_eq!(from["damaged_cuts_skipped"].as_u64(), Some(damage as u64), "{from}");
     let _ = resumed.finish(Duration::from_secs(1));
     let again = std::fs::read(run.join("policy.safetensors")).unwrap();
     assert!(again == straight, "{variant}: resumed from the cut at round {k}, the weights differ from the uninterrupted run's");
@@ -81,11 +97,16 @@ fn killed_and_resumed(variant: &str, updates: u64, per_round: u64) {
 #[test]
 fn a_killed_ddpg_lockstep_run_resumes_bit_for_bit() {
     // 2 workers x 4 envs x 32 steps = 256 transitions a round; 256 x 8 / 256 = 8 updates.
-    killed_and_resumed("full", 96, 8);
+    killed_and_resumed("full", 96, 8, false);
+}
+
+#[test]
+fn a_damaged_cut_is_skipped_for_the_one_before_and_the_run_still_resumes_bit_for_bit() {
+    killed_and_resumed("full", 96, 8, true);
 }
 
 #[test]
 fn a_killed_ppo_lockstep_run_resumes_bit_for_bit() {
     // 256 transitions a round, one PPO update on each rollout of 256.
-    killed_and_resumed("ppo", 14, 1);
+    killed_and_resumed("ppo", 14, 1, false);
 }

@@ -315,6 +315,13 @@ impl Persistence {
         (state, payloads, report)
     }
 
+    /// Whether the snapshot file at `path` would load: readable, magic, version, length
+    /// and CRC (the checks `load` makes before decoding), without touching the file.
+    pub fn verify_snapshot(path: &Path) -> Result<(), String> {
+        let bytes = fs::read(path).map_err(|e| e.to_string())?;
+        Self::check_snapshot(&bytes).map(|_| ())
+    }
+
     fn check_snapshot(bytes: &[u8]) -> Result<&[u8], String> {
         if bytes.len() < 24 || &bytes[..8] != SNAP_MAGIC {
             return Err("bad magic or too short".into());

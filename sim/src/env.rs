@@ -53,11 +53,14 @@ pub struct Randomise {
     pub control_period: Option<[f32; 2]>,
     /// Linear velocity limit (m/s), `[lo, hi]`.
     pub v_max: Option<[f32; 2]>,
+    /// Reverse limit (m/s), `[lo, hi]` with `hi <= 0`; `[0, 0]` trains without reverse,
+    /// as `navrl robot` drives by default.
+    pub v_min: Option<[f32; 2]>,
 }
 
 impl Randomise {
     pub fn is_off(&self) -> bool {
-        self.control_period.is_none() && self.v_max.is_none()
+        self.control_period.is_none() && self.v_max.is_none() && self.v_min.is_none()
     }
 
     /// Ranges must be finite, ordered and positive.
@@ -67,6 +70,11 @@ impl Randomise {
                 if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
                     return Err(format!("randomise.{name} = [{lo}, {hi}]: want 0 < lo <= hi, both finite"));
                 }
+            }
+        }
+        if let Some([lo, hi]) = self.v_min {
+            if !(lo.is_finite() && hi.is_finite() && -1.0 <= lo && lo <= hi && hi <= 0.0) {
+                return Err(format!("randomise.v_min = [{lo}, {hi}]: want -1 <= lo <= hi <= 0 m/s"));
             }
         }
         if let Some([lo, hi]) = self.control_period {
@@ -109,6 +117,10 @@ impl Dynamics {
         }
         if let Some(v) = r.v_max {
             d.robot.v_max = span(v).max(d.robot.v_min.max(0.0) + 0.05);
+        }
+        // Drawn last, so that the draws above are those of a run without it.
+        if let Some(v) = r.v_min {
+            d.robot.v_min = span(v).min(d.robot.v_max - 0.05);
         }
         d
     }
@@ -682,7 +694,7 @@ mod tests {
     #[test]
     fn randomised_dynamics_stay_in_range_and_keep_the_episode_time_limit() {
         let sc = scenario();
-        let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]) };
+        let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]), v_min: Some([0.0, 0.0]) };
         r.validate().unwrap();
         let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
         let mut plain = Env::new(sc.clone(), EnvConfig::default());
@@ -692,6 +704,7 @@ mod tests {
             plain.reset(0, seed);
             let (dt, v) = (e.control_period(), e.robot_limits().v_max);
             assert!((0.05..=0.1).contains(&dt) && (0.6..=0.9).contains(&v), "seed {seed}: dt {dt}, v_max {v}");
+            assert_eq!(e.robot_limits().v_min, 0.0, "no reverse");
             let limit_s = e.dynamics.max_steps as f32 * dt;
             assert!((limit_s - sc.max_steps as f32 * sc.control_period).abs() <= dt, "time limit {limit_s} s");
             // The rest of the episode is drawn as without randomisation.
@@ -710,7 +723,15 @@ mod tests {
 
     #[test]
     fn randomise_rejects_bad_ranges() {
-        for r in [Randomise { control_period: Some([0.1, 0.05]), v_max: None }, Randomise { control_period: Some([0.0, 0.1]), v_max: None }, Randomise { control_period: None, v_max: Some([f32::NAN, 1.0]) }, Randomise { control_period: Some([0.05, 5.0]), v_max: None }] {
+        let none = Randomise::default();
+        for r in [
+            Randomise { control_period: Some([0.1, 0.05]), ..none.clone() },
+            Randomise { control_period: Some([0.0, 0.1]), ..none.clone() },
+            Randomise { v_max: Some([f32::NAN, 1.0]), ..none.clone() },
+            Randomise { control_period: Some([0.05, 5.0]), ..none.clone() },
+            Randomise { v_min: Some([-0.2, 0.1]), ..none.clone() },
+            Randomise { v_min: Some([0.0, -0.1]), ..none.clone() },
+        ] {
             assert!(r.validate().is_err(), "{r:?}");
         }
     }

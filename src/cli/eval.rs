@@ -46,6 +46,40 @@ pub struct EvalArgs {
     /// Write every episode here as CSV.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// Drive every episode at this control period (s) instead of its scenario's, keeping
+    /// its time limit: e.g. 0.1 runs the field route at training's 10 Hz.
+    #[arg(long)]
+    pub period: Option<f32>,
+    /// Every episode's speed limit (m/s) instead of its scenario's.
+    #[arg(long)]
+    pub v_max: Option<f32>,
+    /// Every episode's reverse limit (m/s, 0 or less) instead of its scenario's: 0 drives
+    /// without reverse, as `navrl robot` does by default.
+    #[arg(long, allow_hyphen_values = true)]
+    pub v_min: Option<f32>,
+}
+
+impl EvalArgs {
+    /// The settings that replace every scenario's own, as a fixed draw of `Randomise`.
+    fn overrides(&self) -> anyhow::Result<navrl_sim::Randomise> {
+        let fixed = |v: Option<f32>| v.map(|x| [x, x]);
+        let r = navrl_sim::Randomise { control_period: fixed(self.period), v_max: fixed(self.v_max), v_min: fixed(self.v_min) };
+        r.validate().map_err(|e| anyhow::anyhow!("{}", e.replace("randomise.control_period", "--period").replace("randomise.v_max", "--v-max").replace("randomise.v_min", "--v-min")))?;
+        Ok(r)
+    }
+
+    /// What the overrides make of the field route's 20 Hz, for its table's title.
+    fn field_title(&self, rounds: usize) -> String {
+        let hz = 1.0 / self.period.unwrap_or(0.05);
+        let mut t = format!("field test (section 4.4): {rounds} rounds of the 52 m route at {hz:.0} Hz");
+        if let Some(v) = self.v_max {
+            t += &format!(", v_max {v} m/s");
+        }
+        if let Some(v) = self.v_min {
+            t += &format!(", v_min {v} m/s");
+        }
+        t
+    }
 }
 
 /// One controller to evaluate, built afresh for every job.
@@ -185,7 +219,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!(!sets.is_empty() || a.field, "no legs: give --split, --world or --field");
     let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let env = EnvConfig::default();
+    let env = EnvConfig { randomise: a.overrides()?, ..EnvConfig::default() };
+    if !env.randomise.is_off() {
+        tracing::info!("every episode at {:?}", env.randomise);
+    }
     let cells = run_all(&contenders, &sets, &env, a.seeds, a.field, threads)?;
     let mut json = serde_json::Map::new();
     let mut csv = EPISODE_CSV_HEADER.to_string();
@@ -194,7 +231,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let row: Vec<&Cell> = cells.iter().filter(|c| &c.set == set).collect();
         let sums: Vec<(String, Summary)> = row.iter().map(|c| (c.contender.clone(), Summary::of(&c.episodes))).collect();
         let legs = row.first().map(|c| c.episodes.len()).unwrap_or(0);
-        let what = if set == FIELD { format!("field test (section 4.4): {legs} rounds of the 52 m route at 20 Hz") } else { format!("{set}: {legs} episodes ({} per leg), identical for every controller", a.seeds) };
+        let what = if set == FIELD { a.field_title(legs) } else { format!("{set}: {legs} episodes ({} per leg), identical for every controller", a.seeds) };
         let table: Vec<(&str, &Summary)> = sums.iter().map(|(n, s)| (n.as_str(), s)).collect();
         println!("{what}\n\n{}", Summary::table(&table));
         json.insert(set.clone(), serde_json::Value::Object(sums.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or_default())).collect()));

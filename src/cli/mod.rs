@@ -4,6 +4,7 @@ mod bench;
 mod chaos;
 mod common;
 mod config;
+mod cut;
 mod eval;
 mod experiment;
 mod fuzz;

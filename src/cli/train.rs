@@ -225,7 +225,8 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     let mut worker_restore: Vec<Option<PathBuf>> = vec![None; cfg.run.workers];
     if let (true, Some(c)) = (resume, &cuts) {
         anyhow::ensure!(roles.replay && roles.learner && roles.workers, "a lockstep run resumes with every role in this process");
-        let k = c.latest_complete(&worker_ids).with_context(|| format!("no complete lockstep cut in {} to resume from (one is written every {} rounds)", c.dir.display(), c.every))?;
+        let (k, skipped) = super::cut::newest_sound(c, &worker_ids, &arch)?;
+        super::progress::event(&serde_json::json!({"event": "resumed", "round": k, "damaged_cuts_skipped": skipped}));
         // What the replay server stored after the cut is redone, bit for bit, from it.
         let data = run_dir.join("replay");
         if data.exists() {

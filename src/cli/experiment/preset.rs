@@ -107,6 +107,17 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 paper: Paper::default(),
                 table: "d",
             },
+            Row {
+                name: "robot-settings",
+                what: "every training episode at `navrl robot`'s settings: 20 Hz, 0.8 m/s, no reverse (rollout.randomise control_period, v_max and v_min fixed)",
+                apply: Some(|c| {
+                    c.rollout.randomise.control_period = Some([0.05, 0.05]);
+                    c.rollout.randomise.v_max = Some([0.8, 0.8]);
+                    c.rollout.randomise.v_min = Some([0.0, 0.0]);
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
         ],
         // Against the two failures of `full`: collisions with units (the reward's safety
         // terms) and seeds whose policy never leaves its start (a longer warm-up).
