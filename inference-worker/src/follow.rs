@@ -54,29 +54,11 @@ impl Follower {
 }
 
 /// Whether the segment from the robot to `c` keeps `clearance` from every return of
-/// `scan`. A NaN or too-close reading counts as a return at `range_min`: blocked.
+/// `scan`: the simulator's own function (`sim::plan::sight`), which the policies trained
+/// with `arch.obs.goal = "scan_carrot"` saw.
 pub fn scan_clear(scan: &Scan, pose: Tf2, c: Vec2, clearance: f32) -> bool {
-    // The carrot in the robot's frame.
-    let (s, co) = (pose.yaw as f32).sin_cos();
-    let d = Vec2::new(c.x - pose.x as f32, c.y - pose.y as f32);
-    let local = Vec2::new(co * d.x + s * d.y, -s * d.x + co * d.y);
-    let l2 = local.length_squared();
-    for (i, &r) in scan.ranges.iter().enumerate() {
-        let r = if r > scan.range_max || r == f32::INFINITY {
-            continue;
-        } else if r >= scan.range_min {
-            r
-        } else {
-            scan.range_min
-        };
-        let a = scan.angle_min + scan.angle_increment * i as f32;
-        let q = Vec2::new(r * a.cos(), r * a.sin());
-        let t = if l2 > 0.0 { (q.dot(local) / l2).clamp(0.0, 1.0) } else { 0.0 };
-        if (q - local * t).length() < clearance {
-            return false;
-        }
-    }
-    true
+    let beams = navrl_sim::plan::sight::Beams { angle_min: scan.angle_min, angle_increment: scan.angle_increment, range_min: scan.range_min, range_max: scan.range_max, ranges: &scan.ranges };
+    navrl_sim::plan::sight::scan_clear(beams, [pose.x as f32, pose.y as f32, pose.yaw as f32], c, clearance)
 }
 
 #[cfg(test)]
@@ -109,6 +91,45 @@ mod tests {
         let c = f.carrot(pose, &scan(r), 1.5, 0.25);
         assert!(c[1] < 6.0 && (c[0] - 5.0).abs() < 1e-4, "{c:?}");
         assert!((f.distance_to_target(pose) - 10.0).abs() < 1e-4);
+    }
+
+    /// Along the field route, driven by DWA, the carrot the robot takes from the plan and
+    /// its scan is the simulator's scan carrot (`arch.obs.goal = "scan_carrot"`), while
+    /// the map's carrot, which steps back for walls only, is elsewhere near units.
+    #[test]
+    fn the_robots_carrot_is_the_simulators_scan_carrot_on_the_field_route() {
+        use navrl_sim::controllers::{Controller, Dwa};
+        let sc = std::sync::Arc::new(navrl_sim::scenario::field::field_scenario().unwrap());
+        let mut env = navrl_sim::Env::new(sc, navrl_sim::EnvConfig::default());
+        env.reset(0, 7);
+        let mut dwa = Dwa::default();
+        dwa.reset(7);
+        let plan_of = |env: &navrl_sim::Env| Plan { frame: "map".into(), points: env.guide().points.iter().map(|p| [p.x as f64, p.y as f64]).collect(), straight: false };
+        let mut plan = plan_of(&env);
+        let r = env.robot();
+        let mut f = Follower::new(&plan, [r.x as f64, r.y as f64]);
+        let mut map_apart = 0usize;
+        for step in 0..900 {
+            if env.outcome().is_some() {
+                break;
+            }
+            let now = plan_of(&env);
+            let r = env.robot().clone();
+            if now != plan {
+                plan = now;
+                f = Follower::new(&plan, [r.x as f64, r.y as f64]);
+            }
+            let sen = env.sensors();
+            let scan = Scan { angle_min: sen.scan.angle_min, angle_increment: sen.scan.angle_increment, range_min: sen.scan.range_min, range_max: sen.scan.range_max, ranges: sen.scan.ranges.clone(), ..Default::default() };
+            let robot = f.carrot(Tf2 { x: r.x as f64, y: r.y as f64, yaw: r.theta as f64 }, &scan, 1.5, 0.25);
+            let apart = |c: Vec2| (robot[0] - c.x).hypot(robot[1] - c.y);
+            let d = apart(env.scan_carrot());
+            assert!(d < 1e-3, "step {step}: the robot's carrot {robot:?} is {d} m from the simulator's scan carrot");
+            map_apart += (apart(env.carrot(1.5)) > 0.5) as usize;
+            let a = dwa.act(&env);
+            env.step(a);
+        }
+        assert!(map_apart > 10, "the map's carrot should differ near the corridor's walker ({map_apart} steps)");
     }
 
     #[test]

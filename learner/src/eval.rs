@@ -34,10 +34,12 @@ impl Controller for PolicyController {
 
     fn act(&mut self, env: &Env) -> [f32; 2] {
         let s = env.sensors();
+        // The scan's carrot in place of the map's when the policy was trained on it.
+        let goal = if self.policy.arch.obs.goal.wants_scan_carrot() { { let c = env.scan_carrot(); [c.x, c.y] } } else { s.goal };
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,
-            goal: s.goal,
+            goal,
             target: s.target,
             scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
             prev_action: s.prev_action,

@@ -7,7 +7,7 @@ use navrl_policy::obs::{raw_state, FrameStack, ObsConfig, ObsInput, ScanView};
 use navrl_policy::{Arch, Policy};
 use navrl_proto::TransitionBatch;
 use navrl_sim::batch::{BatchEnv, BatchEnvCut, EpisodeSource, PoolCut, ScenarioPool};
-use navrl_sim::{EnvConfig, EpisodeMetrics, Randomise, Sensors, Split};
+use navrl_sim::{Env, EnvConfig, EpisodeMetrics, Randomise, Split};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
@@ -53,11 +53,15 @@ impl Default for RolloutConfig {
 }
 
 /// Sim sensors as the policy's observation input.
-pub fn obs_input<'a>(s: &Sensors<'a>) -> ObsInput<'a> {
+/// What the policy observes of `env`: its sensors, with the scan's carrot in place of
+/// the map's when the policy was trained on it.
+pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
+    let s = env.sensors();
+    let goal = if cfg.goal.wants_scan_carrot() { { let c = env.scan_carrot(); [c.x, c.y] } } else { s.goal };
     ObsInput {
         pose: s.pose,
         velocity: s.velocity,
-        goal: s.goal,
+        goal,
         target: s.target,
         scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
         prev_action: s.prev_action,
@@ -164,8 +168,7 @@ impl Rollout {
         self.noise[i].reset();
         self.step_in_episode[i] = 0;
         self.prev[i * self.ad..(i + 1) * self.ad].iter_mut().for_each(|v| *v = 0.0);
-        let s = self.envs.envs[i].sensors();
-        raw_state(&self.obs_cfg, &obs_input(&s), &mut self.raw);
+        raw_state(&self.obs_cfg, &obs_input(&self.envs.envs[i], &self.obs_cfg), &mut self.raw);
         let zd = self.zd;
         self.stacks[i].push(&self.raw, &mut self.obs[i * zd..(i + 1) * zd]);
     }
@@ -233,8 +236,9 @@ impl Rollout {
         let results: Vec<_> = self.envs.step(&actions).to_vec();
         let ppo = self.on_policy;
         for (i, r) in results.iter().enumerate() {
-            let s = self.envs.envs[i].sensors();
-            raw_state(&self.obs_cfg, &obs_input(&s), &mut self.raw);
+            let inp = obs_input(&self.envs.envs[i], &self.obs_cfg);
+            let applied = inp.prev_action;
+            raw_state(&self.obs_cfg, &inp, &mut self.raw);
             let next = &mut self.next;
             self.stacks[i].push(&self.raw, next);
             out.seq.push(self.next_seq);
@@ -254,8 +258,7 @@ impl Rollout {
                 out.logp.0.push(self.logp[i]);
             }
             self.obs[i * zd..(i + 1) * zd].copy_from_slice(next);
-            // The env clips; what it applied is the next step's previous action.
-            let applied = s.prev_action;
+            // The env clips; what it applied (`applied`) is the next step's previous action.
             self.prev[i * ad..(i + 1) * ad].copy_from_slice(&applied[..ad]);
             self.step_in_episode[i] += 1;
         }

@@ -46,6 +46,18 @@ pub enum GoalInput {
     Carrot,
     /// The leg's final target, as eq. 1 has it.
     Target,
+    /// The carrot stepped back until the line to it clears every return of the scan,
+    /// units included (`sim::plan::sight`): what a robot without a map can take, so
+    /// that training sees the carrot `navrl robot --ros` gives the policy. `Carrot`
+    /// steps back only for static geometry, which the simulator knows from its map.
+    ScanCarrot,
+}
+
+impl GoalInput {
+    /// Whether the caller must give the scan's carrot as `ObsInput::goal`.
+    pub fn wants_scan_carrot(self) -> bool {
+        self == GoalInput::ScanCarrot
+    }
 }
 
 impl Default for ObsConfig {
@@ -107,7 +119,7 @@ pub fn raw_state(cfg: &ObsConfig, inp: &ObsInput, out: &mut [f32]) {
     assert_eq!(out.len(), cfg.state_dim(), "raw state buffer size");
     let [x, y, th] = inp.pose;
     let g = match cfg.goal {
-        GoalInput::Carrot => inp.goal,
+        GoalInput::Carrot | GoalInput::ScanCarrot => inp.goal,
         GoalInput::Target => inp.target,
     };
     let (dx, dy) = (g[0] - x, g[1] - y);

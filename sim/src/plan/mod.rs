@@ -8,6 +8,7 @@
 pub mod astar;
 pub mod grid;
 pub mod path;
+pub mod sight;
 
 pub use astar::Planner;
 pub use grid::ClearanceGrid;

@@ -107,6 +107,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 paper: Paper::default(),
                 table: "d",
             },
+            Row { name: "carrot-scan", what: "the carrot stepped back for every return of the scan, units too, as navrl robot --ros takes it without a map (arch.obs.goal = scan_carrot)", apply: Some(|c| c.arch.obs.goal = GoalInput::ScanCarrot), paper: Paper::default(), table: "d" },
             Row {
                 name: "robot-settings",
                 what: "every training episode at `navrl robot`'s settings: 20 Hz, 0.8 m/s, no reverse (rollout.randomise control_period, v_max and v_min fixed)",
