@@ -158,6 +158,16 @@ mod tests {
     }
 
     #[test]
+    fn the_robot_config_is_the_default_with_the_scan_carrot() {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/robot.toml")).unwrap();
+        let c = NavrlConfig::parse(&text, "robot.toml").unwrap();
+        let mut want = NavrlConfig::default();
+        want.run.name = "robot".into();
+        want.arch.obs.goal = navrl_policy::obs::GoalInput::ScanCarrot;
+        assert_eq!(c, want);
+    }
+
+    #[test]
     fn bad_configs_name_the_key() {
         for (text, key) in [
             ("[ddpg]\ngamma = 1.5\n", "ddpg.gamma"),

@@ -18,7 +18,6 @@ use navrl_policy::{Arch, Ddpg, DdpgConfig};
 use navrl_proto::{encode, Keys, NetConfig, Weights};
 use navrl_ros2::msg::*;
 use navrl_ros2::{Node, NodeConfig, Qos};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 #[derive(Args)]
@@ -74,13 +73,14 @@ pub async fn run(b: RobotBench) -> Result<()> {
     // The benchmark's side: a robot's publishers and a /cmd_vel subscriber.
     let node = Node::new(router.clone(), NodeConfig { domain: 0, namespace: "/".into(), name: "bench_robot".into(), enclave: "/".into() }).await?;
     let (scan_p, odom_p, plan_p, tf_p) = (node.publisher::<LaserScan>("/scan", Qos::SENSOR_DATA).await?, node.publisher::<Odometry>("/odom", Qos::DEFAULT).await?, node.publisher::<Path>("/plan", Qos::DEFAULT).await?, node.publisher::<TfMessage>("/tf", Qos::DEFAULT).await?);
-    let (tx, cmds) = mpsc::channel::<(Instant, f64)>();
-    let tx = std::sync::Mutex::new(tx);
+    // A tokio channel: the benchmark waits for commands without blocking a worker
+    // thread that the router's and the robot's sessions share.
+    let (tx, mut cmds) = tokio::sync::mpsc::unbounded_channel::<(Instant, f64)>();
     let _sub = router
         .declare_subscriber(node.topic::<Twist>("/cmd_vel")?.key)
         .callback(move |s| {
             if let Ok(t) = navrl_ros2::decode::<Twist>(&s.payload().to_bytes(), 4096) {
-                let _ = tx.lock().unwrap().send((Instant::now(), t.linear.x));
+                let _ = tx.send((Instant::now(), t.linear.x));
             }
         })
         .await
@@ -96,22 +96,24 @@ pub async fn run(b: RobotBench) -> Result<()> {
     };
     let plan = Path { header: Header { frame_id: "odom".into(), ..Default::default() }, poses: (0..=40).map(|i| PoseStamped { pose: Pose { position: Point { x: 0.5 * i as f64, y: 0.0, z: 0.0 }, ..Default::default() }, ..Default::default() }).collect() };
     // One sample: scan (after odometry and TF) out, the next command back.
-    let sample = |cmds: &mpsc::Receiver<(Instant, f64)>| -> Result<Option<(f64, f64)>> {
-        while cmds.try_recv().is_ok() {}
-        let now = wall_ns();
-        tf_p.put(&TfMessage { transforms: vec![] })?;
-        odom_p.put(&odom(now))?;
-        let t = Instant::now();
-        scan_p.put(&scan(now))?;
-        Ok(cmds.recv_timeout(Duration::from_millis(500)).ok().map(|(at, v)| (at.duration_since(t).as_secs_f64() * 1e6, v)))
-    };
+    macro_rules! sample {
+        () => {{
+            while cmds.try_recv().is_ok() {}
+            let now = wall_ns();
+            tf_p.put(&TfMessage { transforms: vec![] })?;
+            odom_p.put(&odom(now))?;
+            let t = Instant::now();
+            scan_p.put(&scan(now))?;
+            tokio::time::timeout(Duration::from_millis(500), cmds.recv()).await.ok().flatten().map(|(at, v)| (at.duration_since(t).as_secs_f64() * 1e6, v))
+        }};
+    }
     // Warm up until commands move the robot (weights installed, plan known).
     let t0 = Instant::now();
     loop {
         // Until the robot has subscribed, what is put on the weights key reaches nobody.
         router.put(keys.weights(), small.clone()).await.map_err(z)?;
         plan_p.put(&plan)?;
-        if sample(&cmds)?.is_some_and(|(_, v)| v != 0.0) {
+        if sample!().is_some_and(|(_, v)| v != 0.0) {
             break;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
@@ -134,7 +136,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         if k % 20 == 0 {
             plan_p.put(&plan)?;
         }
-        match sample(&cmds)? {
+        match sample!() {
             Some((us, _)) => at20.push(us),
             None => missed += 1,
         }
@@ -144,7 +146,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
     let mut flat = vec![];
     let t1 = Instant::now();
     while t1.elapsed().as_secs_f64() < b.flat_seconds {
-        if let Some((us, _)) = sample(&cmds)? {
+        if let Some((us, _)) = sample!() {
             flat.push(us);
         }
     }
