@@ -273,8 +273,7 @@ impl Harness {
     }
 
     fn publish_weights(&self, w: &Weights) {
-        // As the learner publishes them.
-        self.router.put(self.keys.weights(), encode(w)).congestion_control(zenoh::qos::CongestionControl::Block).priority(navrl_proto::keys::WEIGHTS_PRIORITY).wait().unwrap();
+        self.router.put(self.keys.weights(), encode(w)).congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
     }
 
     /// Stops the robot (SIGTERM), returns its summary.

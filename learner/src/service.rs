@@ -262,7 +262,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     std::fs::create_dir_all(io.run_dir.join("checkpoints")).with_context(|| format!("creating {}", io.run_dir.display()))?;
-    let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).priority(navrl_proto::keys::WEIGHTS_PRIORITY).await.map_err(z)?;
+    let weights_pub = session.declare_publisher(keys.weights()).congestion_control(CongestionControl::Block).await.map_err(z)?;
     let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;

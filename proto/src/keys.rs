@@ -75,9 +75,3 @@ mod tests {
         assert!(Keys::new("").is_err());
     }
 }
-
-/// The Zenoh priority weights travel at: below the default `Data` of sensor data and
-/// commands, so that a many-megabyte weights message, fragmented on a link it shares
-/// with a robot's scans and commands (or a worker's transitions), does not hold them
-/// up behind its fragments.
-pub const WEIGHTS_PRIORITY: zenoh::qos::Priority = zenoh::qos::Priority::DataLow;

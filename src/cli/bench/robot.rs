@@ -111,7 +111,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
     let t0 = Instant::now();
     loop {
         // Until the robot has subscribed, what is put on the weights key reaches nobody.
-        router.put(keys.weights(), small.clone()).priority(navrl_proto::keys::WEIGHTS_PRIORITY).await.map_err(z)?;
+        router.put(keys.weights(), small.clone()).await.map_err(z)?;
         plan_p.put(&plan)?;
         if sample!().is_some_and(|(_, v)| v != 0.0) {
             break;
@@ -131,7 +131,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
     for k in 0..steps {
         if k == steps / 3 || k == 2 * steps / 3 {
             let (r, key, payload) = (router.clone(), keys.weights(), big.clone());
-            tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).priority(navrl_proto::keys::WEIGHTS_PRIORITY).await });
+            tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
         }
         if k % 20 == 0 {
             plan_p.put(&plan)?;
