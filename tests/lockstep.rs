@@ -42,10 +42,13 @@ fn same_seed_same_weights_bit_for_bit() {
     assert_ne!(a, c, "another seed gives other weights");
 }
 
+fn cuts(run: &Path) -> navrl_proto::cuts::Cuts {
+    navrl_proto::cuts::Cuts { dir: run.join("lockstep"), every: 2 }
+}
+
 /// The newest round of `run` whose cut has every part (two workers).
 fn complete_cut(run: &Path) -> Option<u64> {
-    let c = navrl_proto::cuts::Cuts { dir: run.join("lockstep"), every: 2 };
-    c.latest_complete(&["w0".to_string(), "w1".to_string()])
+    cuts(run).latest_complete(&["w0".to_string(), "w1".to_string()])
 }
 
 /// Trains `updates` updates straight through, and again with a SIGKILL once a cut at
@@ -73,13 +76,13 @@ fn killed_and_resumed(variant: &str, updates: u64, per_round: u64, damage: bool)
     drop(p);
     let mut k = complete_cut(&run).unwrap();
     if damage {
-        let snap = run.join("lockstep").join(format!("round-{k:08}")).join("replay").join("snapshot.bin");
+        let snap = cuts(&run).replay_dir(k).join("snapshot.bin");
         let mut b = std::fs::read(&snap).unwrap();
         let mid = b.len() / 2;
         b[mid] ^= 0x40;
         std::fs::write(&snap, b).unwrap();
         k -= 2;
-        assert!(run.join("lockstep").join(format!("round-{k:08}")).is_dir(), "the cut before the damaged one is kept");
+        assert!(cuts(&run).round_dir(k).is_dir(), "the cut before the damaged one is kept");
     }
     assert!((k - 1) * per_round < updates, "the cut at round {k} leaves nothing to redo");
 

@@ -122,10 +122,11 @@ mod tests {
             let sen = env.sensors();
             let scan = Scan { angle_min: sen.scan.angle_min, angle_increment: sen.scan.angle_increment, range_min: sen.scan.range_min, range_max: sen.scan.range_max, ranges: sen.scan.ranges.clone(), ..Default::default() };
             let robot = f.carrot(Tf2 { x: r.x as f64, y: r.y as f64, yaw: r.theta as f64 }, &scan, 1.5, 0.25);
-            let apart = |c: Vec2| (robot[0] - c.x).hypot(robot[1] - c.y);
+            let apart = |c: [f32; 2]| (robot[0] - c[0]).hypot(robot[1] - c[1]);
             let d = apart(env.scan_carrot());
             assert!(d < 1e-3, "step {step}: the robot's carrot {robot:?} is {d} m from the simulator's scan carrot");
-            map_apart += (apart(env.carrot(1.5)) > 0.5) as usize;
+            let map = env.carrot(1.5);
+            map_apart += (apart([map.x, map.y]) > 0.5) as usize;
             let a = dwa.act(&env);
             env.step(a);
         }

@@ -35,7 +35,7 @@ impl Controller for PolicyController {
     fn act(&mut self, env: &Env) -> [f32; 2] {
         let s = env.sensors();
         // The scan's carrot in place of the map's when the policy was trained on it.
-        let goal = if self.policy.arch.obs.goal.wants_scan_carrot() { { let c = env.scan_carrot(); [c.x, c.y] } } else { s.goal };
+        let goal = if self.policy.arch.obs.goal.wants_scan_carrot() { env.scan_carrot() } else { s.goal };
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,

@@ -57,7 +57,7 @@ impl Default for RolloutConfig {
 /// the map's when the policy was trained on it.
 pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
     let s = env.sensors();
-    let goal = if cfg.goal.wants_scan_carrot() { { let c = env.scan_carrot(); [c.x, c.y] } } else { s.goal };
+    let goal = if cfg.goal.wants_scan_carrot() { env.scan_carrot() } else { s.goal };
     ObsInput {
         pose: s.pose,
         velocity: s.velocity,

@@ -559,13 +559,15 @@ impl Env {
     }
 
     /// The carrot as a robot without a map takes it (`plan::sight`): stepped back until
-    /// the straight line to it clears every return of the scan, units included.
-    pub fn scan_carrot(&self) -> Vec2 {
+    /// the straight line to it clears every return of the scan, units included. As
+    /// `Sensors::goal`, what a policy trained on it is given.
+    pub fn scan_carrot(&self) -> [f32; 2] {
         let s = &self.scan;
         let beams = crate::plan::sight::Beams { angle_min: s.angle_min, angle_increment: s.angle_increment, range_min: s.range_min, range_max: s.range_max, ranges: &s.ranges };
         let pose = [self.robot.x, self.robot.y, self.robot.theta];
         let clear = self.scenario.robot.radius + 0.05;
-        self.tracker.visible_carrot(&self.guide, self.cfg.lookahead, |c| crate::plan::sight::scan_clear(beams, pose, c, clear))
+        let c = self.tracker.visible_carrot(&self.guide, self.cfg.lookahead, |c| crate::plan::sight::scan_clear(beams, pose, c, clear));
+        [c.x, c.y]
     }
 
     pub fn robot(&self) -> &RobotState {
