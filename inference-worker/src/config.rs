@@ -39,6 +39,9 @@ pub struct RobotConfig {
     pub max_beams: usize,
     pub max_plan_poses: usize,
     pub max_transforms: usize,
+    /// `SCHED_FIFO` priority of the watchdog (the control loop one below); 0 keeps
+    /// the normal scheduler. Refused without CAP_SYS_NICE, with a warning.
+    pub realtime_priority: u8,
 }
 
 impl Default for RobotConfig {
@@ -60,6 +63,7 @@ impl Default for RobotConfig {
             max_beams: 16_384,
             max_plan_poses: 100_000,
             max_transforms: 1_024,
+            realtime_priority: 50,
         }
     }
 }
@@ -96,6 +100,9 @@ impl RobotConfig {
                 return Err(format!("`robot.{k}` must be in 1..=1048576, got {v}"));
             }
         }
+        if self.realtime_priority > 99 {
+            return Err(format!("`robot.realtime_priority` must be in 0..=99 (0: off), got {}", self.realtime_priority));
+        }
         Ok(())
     }
 
@@ -118,6 +125,7 @@ mod tests {
             (RobotConfig { stale_ms: 0, ..Default::default() }, "stale_ms"),
             (RobotConfig { max_beams: 0, ..Default::default() }, "max_beams"),
             (RobotConfig { emergency_distance: f32::NAN, ..Default::default() }, "emergency_distance"),
+            (RobotConfig { realtime_priority: 100, ..Default::default() }, "realtime_priority"),
         ] {
             assert!(c.validate().unwrap_err().contains(key), "{key}");
         }

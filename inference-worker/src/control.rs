@@ -171,6 +171,10 @@ impl ControlLoop {
     /// The loop's thread: runs until `stop`.
     pub fn run(mut self, shared: Arc<Shared>, health: Arc<Health>, gate: Arc<Gate>, installer: Arc<Installer>, stop: Arc<AtomicBool>) {
         let period = self.cfg.period();
+        // One below the watchdog, which must be able to preempt a decision.
+        if self.cfg.realtime_priority > 0 {
+            crate::sched::realtime_or_warn("control", self.cfg.realtime_priority.saturating_sub(1).max(1));
+        }
         while !stop.load(Ordering::Relaxed) {
             if let Some(p) = installer.take() {
                 use navrl_policy::obs::GoalInput;

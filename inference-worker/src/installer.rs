@@ -7,7 +7,6 @@
 //! Superseded policies travel back to the installer to be freed, so the control loop
 //! never frees a large allocation either.
 
-use crate::stats::RobotCounters;
 use navrl_policy::{Arch, Bundle, Policy};
 use navrl_proto::{decode, Dims, Weights};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -28,7 +27,10 @@ pub struct Installer {
     /// Version of the newest policy built (the control loop may not have taken it yet).
     pub newest: AtomicU64,
     pub stop: AtomicBool,
-    counters: Arc<Mutex<RobotCounters>>,
+    /// Atomics, not the shared counters' mutex: this thread runs at nice +10 and,
+    /// preempted while holding that lock, would keep the watchdog waiting on it.
+    pub refused: AtomicU64,
+    pub installed: AtomicU64,
     /// Architecture the robot accepts (any when None).
     arch: Option<Arch>,
     /// Whose signature weights must carry.
@@ -36,8 +38,8 @@ pub struct Installer {
 }
 
 impl Installer {
-    pub fn new(arch: Option<Arch>, trust: navrl_proto::Trust, counters: Arc<Mutex<RobotCounters>>) -> Arc<Installer> {
-        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), counters, arch, trust })
+    pub fn new(arch: Option<Arch>, trust: navrl_proto::Trust) -> Arc<Installer> {
+        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), refused: AtomicU64::new(0), installed: AtomicU64::new(0), arch, trust })
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Slots> {
@@ -70,7 +72,7 @@ impl Installer {
 
     fn refuse(&self, why: String) {
         tracing::warn!("robot: refused weights: {why}; keeping version {}", self.newest.load(Ordering::Acquire));
-        self.counters.lock().unwrap_or_else(|p| p.into_inner()).weights_refused += 1;
+        self.refused.fetch_add(1, Ordering::Relaxed);
     }
 
     /// Decodes, checks and builds one payload.
@@ -92,7 +94,7 @@ impl Installer {
             Ok(p) if p.version == version => {
                 tracing::info!("robot: policy version {version} ready");
                 self.newest.store(version, Ordering::Release);
-                self.counters.lock().unwrap_or_else(|p| p.into_inner()).weights_installed += 1;
+                self.installed.fetch_add(1, Ordering::Relaxed);
                 let old = self.lock().ready.replace(p);
                 drop(old);
             }
@@ -103,7 +105,7 @@ impl Installer {
 
     /// The installer thread: runs until `stop`.
     pub fn run(self: Arc<Self>) {
-        lower_priority();
+        crate::sched::lower();
         loop {
             let (bytes, retired) = {
                 let mut s = self.lock();
@@ -120,16 +122,6 @@ impl Installer {
                 self.build(&b);
             }
         }
-    }
-}
-
-/// Installing yields to the control loop and the watchdog (nice +10, this thread only).
-fn lower_priority() {
-    #[cfg(target_os = "linux")]
-    // SAFETY: setpriority on this thread's own id; failure leaves the priority as is.
-    unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
     }
 }
 
@@ -151,8 +143,7 @@ mod tests {
 
     #[test]
     fn newest_valid_version_wins() {
-        let counters: Arc<Mutex<RobotCounters>> = Default::default();
-        let inst = Installer::new(None, navrl_proto::Trust::Anyone, counters.clone());
+        let inst = Installer::new(None, navrl_proto::Trust::Anyone);
         inst.build(&weights(3, false));
         assert_eq!(inst.take().unwrap().version, 3);
         assert!(inst.take().is_none(), "taken once");
@@ -161,7 +152,7 @@ mod tests {
         inst.build(&weights(5, true));
         inst.build(b"garbage");
         assert!(inst.take().is_none());
-        assert_eq!(counters.lock().unwrap().weights_refused, 2);
+        assert_eq!(inst.refused.load(Ordering::Relaxed), 2);
         assert_eq!(inst.newest.load(Ordering::Acquire), 3, "a refused version keeps the current one");
         inst.build(&weights(6, false));
         assert_eq!(inst.take().unwrap().version, 6);

@@ -13,6 +13,7 @@
 //! - [`control`]: the control loop, one decision per scan.
 //! - [`watchdog`]: the timer thread and the gate every command goes through.
 //! - [`installer`]: new weights decoded and built off the control loop.
+//! - [`sched`]: real-time scheduling for the watchdog and the control loop.
 //! - [`stats`]: latencies, stops, refusals.
 //! - [`service`]: the Zenoh side.
 
@@ -22,6 +23,7 @@ pub mod controller;
 pub mod follow;
 pub mod inputs;
 pub mod installer;
+pub mod sched;
 pub mod service;
 pub mod stats;
 pub mod tf;

@@ -73,7 +73,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     let counters: Arc<Mutex<RobotCounters>> = Default::default();
     let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Default::default() });
     let health = Arc::new(Health::new(mode == Mode::Ros));
-    let installer = Installer::new(opts.arch.clone(), opts.trust.clone(), counters.clone());
+    let installer = Installer::new(opts.arch.clone(), opts.trust.clone());
     let last_stamp = Arc::new(AtomicU64::new(0));
 
     // Outputs and inputs of the chosen transport; the handles live until the end.
@@ -140,7 +140,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
         tokio::select! {
             _ = &mut shutdown => break,
             _ = tick.tick() => {
-                let st = robot_stats(&opts.id, &health, &counters, &shared);
+                let st = robot_stats(&opts.id, &health, &counters, &installer, &shared);
                 let _ = stats_pub.put(encode(&Stats::Robot(st))).await;
             }
         }
@@ -155,14 +155,14 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     }
     // The last command is a stop: the robot does not coast on the last decision.
     gate.stop(&Stop::Shutdown, health.version.load(Ordering::Relaxed), false);
-    let stats = robot_stats(&opts.id, &health, &counters, &shared);
+    let stats = robot_stats(&opts.id, &health, &counters, &installer, &shared);
     let _ = stats_pub.put(encode(&Stats::Robot(stats.clone()))).await;
     drop(keep);
-    let installed = counters.lock().unwrap_or_else(|p| p.into_inner()).weights_installed;
+    let installed = installer.installed.load(Ordering::Relaxed);
     Ok(RobotSummary { stats, weights_installed: installed })
 }
 
-fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, shared: &Shared) -> RobotStats {
+fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, installer: &Installer, shared: &Shared) -> RobotStats {
     let c = counters.lock().unwrap_or_else(|p| p.into_inner()).clone();
     let (lp50, lp99, lmax) = c.loop_us.summary();
     let (dp50, dp99, dmax) = c.decide_us.summary();
@@ -183,9 +183,9 @@ fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, share
         decide_p50_us: dp50,
         decide_p99_us: dp99,
         decide_max_us: dmax,
-        watchdog_max_late_ms: c.watchdog_max_late_ms,
+        watchdog_max_late_ms: health.max_late_us.load(Ordering::Relaxed) as f32 / 1e3,
         stops: c.stops.iter().map(|(k, v)| (k.to_string(), *v)).collect(),
-        weights_refused: c.weights_refused,
+        weights_refused: installer.refused.load(Ordering::Relaxed),
         inputs,
         presence: navrl_proto::Presence::of_process(),
     }

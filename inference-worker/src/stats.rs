@@ -46,9 +46,6 @@ pub struct RobotCounters {
     pub decide_us: Window,
     pub commands: u64,
     pub stops: BTreeMap<&'static str, u64>,
-    pub weights_refused: u64,
-    pub weights_installed: u64,
-    pub watchdog_max_late_ms: f32,
 }
 
 #[cfg(test)]

@@ -37,11 +37,14 @@ pub struct Health {
     pub version: AtomicU64,
     /// Odometry arrives on its own topic (ROS); the native frame carries it.
     pub odom_required: bool,
+    /// How late the watchdog's timer ever woke (us): an atomic, so that recording it
+    /// takes no lock another thread might hold.
+    pub max_late_us: AtomicU64,
 }
 
 impl Health {
     pub fn new(odom_required: bool) -> Health {
-        Health { t0: Instant::now(), last_scan: AtomicU64::new(0), last_odom: AtomicU64::new(0), deciding_since: AtomicU64::new(0), has_policy: AtomicBool::new(false), version: AtomicU64::new(0), odom_required }
+        Health { t0: Instant::now(), last_scan: AtomicU64::new(0), last_odom: AtomicU64::new(0), deciding_since: AtomicU64::new(0), has_policy: AtomicBool::new(false), version: AtomicU64::new(0), odom_required, max_late_us: AtomicU64::new(0) }
     }
 
     /// Nanoseconds since start, never 0.
@@ -153,6 +156,7 @@ impl Gate {
 /// Runs the watchdog until `stop` is set.
 pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
     let cfg = gate.cfg.clone();
+    crate::sched::realtime_or_warn("watchdog", cfg.realtime_priority);
     let tick = (cfg.period() / 5).max(Duration::from_millis(1));
     let mut next = Instant::now() + tick;
     let mut max_late = Duration::ZERO;
@@ -167,7 +171,7 @@ pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
         let late = woke.saturating_duration_since(next);
         if late > max_late && !std::mem::take(&mut first) {
             max_late = late;
-            gate.counters.lock().unwrap_or_else(|p| p.into_inner()).watchdog_max_late_ms = late.as_secs_f32() * 1e3;
+            health.max_late_us.store(late.as_micros() as u64, Ordering::Relaxed);
         }
         // A tick missed entirely (the machine stalled) is not made up in a burst.
         next = if late > tick { woke + tick } else { next + tick };

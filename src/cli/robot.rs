@@ -79,7 +79,7 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
     let ros_net = NetConfig { mode: Some(cfg.ros.mode.clone()), listen: cfg.ros.listen.clone(), connect: cfg.ros.connect.clone(), multicast_scouting: false, zenoh_config: cfg.ros.zenoh_config.clone(), ..Default::default() };
     // A policy file is trusted as the user gave it; weights from the topic must be signed.
     let trust = if policy.is_some() { navrl_proto::Trust::Anyone } else { cfg.net.trust()? };
-    // In ROS mode the weights come over the ROS session too, unless navrl's own
+    // In ROS mode the weights come through the ROS router too, unless navrl's own
     // endpoints are given: one router (the robot's rmw_zenohd) can carry both.
     let own_navrl = !a.ros || !(cfg.net.connect.is_empty() && cfg.net.listen.is_empty() && cfg.net.zenoh_config.is_none());
     let opts = navrl_inference::RobotOptions { cfg: cfg.robot.clone(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: id.clone(), policy, arch: None, trust };
@@ -88,7 +88,7 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let ros = if a.ros { Some(open_session(&ros_net).await.context("the ROS 2 session")?) } else { None };
         let navrl = match (&ros, own_navrl) {
-            (Some(r), false) => r.clone(),
+            (Some(r), false) => weights_session(&ros_net, r).await,
             _ => open_session(&cfg.net).await.context("the navrl session")?,
         };
         let stop = async move {
@@ -113,4 +113,22 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
         close_session(navrl).await;
         Ok(())
     })
+}
+
+/// The session for weights and stats when they come through the ROS router: a link of
+/// its own to that router. On the ROS session's link a many-megabyte weights message
+/// holds Zenoh's send queue at its priority while it is cut into fragments, and the
+/// scans behind it wait (measured: 144-149 ms gaps in the command stream). Falls back
+/// to sharing the ROS session when a second one cannot be opened.
+async fn weights_session(ros_net: &NetConfig, ros: &zenoh::Session) -> zenoh::Session {
+    let loopback = |e: &String| e.replace("/0.0.0.0:", "/127.0.0.1:").replace("/[::]:", "/[::1]:");
+    let connect = if ros_net.connect.is_empty() { ros_net.listen.iter().map(loopback).collect() } else { ros_net.connect.clone() };
+    let net = NetConfig { listen: vec![], connect, ..ros_net.clone() };
+    match open_session(&net).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::warn!("robot: no second session to the ROS router for weights ({e:#}); they share the ROS session's link, where a large weights message delays the scans behind it");
+            ros.clone()
+        }
+    }
 }

@@ -3,14 +3,16 @@
 //!
 //! The robot runs in this process (the same service `navrl robot` runs, its own
 //! sessions, a client of this benchmark's router, where rmw_zenohd would be), on
-//! weights from the weights topic. Two phases:
+//! weights from the weights topic. Three phases:
 //! - 20 Hz: a scan (with odometry and TF) every period; meanwhile a large weights
-//!   message (H = 2048 by default, about 36 MB, its checksum broken so the robot keeps
+//!   message (H = 2048 by default, about 17 MB, its checksum broken so the robot keeps
 //!   its policy after decoding and hashing all of it) arrives twice;
-//! - flat out: the next scan as soon as the command for the last one arrives.
+//! - flat out: the next scan as soon as the command for the last one arrives;
+//! - the transport's floor: the same sessions with no navrl in between.
 //!
 //! `watchdog_max_late_ms` is how late the robot's watchdog timer ever woke over the
-//! run, large messages included.
+//! run, large messages included; `timer_max_late_ms` is the same for a bare thread
+//! beside it, and `steal_pct` the CPU time the hypervisor took: the machine's share.
 
 use anyhow::Result;
 use clap::Args;
@@ -31,6 +33,13 @@ pub struct RobotBench {
     /// Hidden width of the large weights message.
     #[arg(long, default_value_t = 2048)]
     large_hidden: usize,
+    /// A Zenoh JSON5 config file for all of the benchmark's sessions (router and
+    /// robot), e.g. your rmw_zenohd's.
+    #[arg(long)]
+    zenoh_config: Option<std::path::PathBuf>,
+    /// The robot's `robot.realtime_priority` (0: the normal scheduler).
+    #[arg(long)]
+    realtime_priority: Option<u8>,
     #[arg(long)]
     json: bool,
 }
@@ -58,13 +67,18 @@ fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
 pub async fn run(b: RobotBench) -> Result<()> {
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     let ep = format!("tcp/127.0.0.1:{}", crate::cli::common::free_port()?);
-    let router = crate::cli::common::open_session(&NetConfig { mode: Some("router".into()), listen: vec![ep.clone()], ..Default::default() }).await?;
-    let client = NetConfig { mode: Some("client".into()), connect: vec![ep.clone()], ..Default::default() };
+    let router = crate::cli::common::open_session(&NetConfig { mode: Some("router".into()), listen: vec![ep.clone()], zenoh_config: b.zenoh_config.clone(), ..Default::default() }).await?;
+    let client = NetConfig { mode: Some("client".into()), connect: vec![ep.clone()], zenoh_config: b.zenoh_config.clone(), ..Default::default() };
     let robot_ros = crate::cli::common::open_session(&client).await?;
     let robot_navrl = crate::cli::common::open_session(&client).await?;
     let keys = Keys::new("bench").map_err(anyhow::Error::msg)?;
     let key = navrl_proto::auth::SigningKey::from_bytes(&[0x5a; 32]);
-    let opts = navrl_inference::RobotOptions { cfg: Default::default(), ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None, trust: navrl_proto::Trust::Key(key.verifying_key()) };
+    let mut cfg = navrl_inference::RobotConfig::default();
+    if let Some(p) = b.realtime_priority {
+        cfg.realtime_priority = p;
+    }
+    let opts_priority = cfg.realtime_priority;
+    let opts = navrl_inference::RobotOptions { cfg, ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None, trust: navrl_proto::Trust::Key(key.verifying_key()) };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let robot = tokio::spawn(navrl_inference::run(robot_navrl.clone(), Some(robot_ros.clone()), opts, async move {
         let _ = stop_rx.await;
@@ -119,6 +133,8 @@ pub async fn run(b: RobotBench) -> Result<()> {
         tokio::time::sleep(Duration::from_millis(50)).await;
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
     }
+    let cpu0 = cpu_ticks();
+    let (timer_stop, timer) = reference_timer(opts_priority);
     let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench", &key);
     big.tensors[0].data.0[0] += 1.0;
     let big = encode(&big);
@@ -151,6 +167,10 @@ pub async fn run(b: RobotBench) -> Result<()> {
         }
     }
     let flat_rate = flat.len() as f64 / t1.elapsed().as_secs_f64();
+    let floor = transport_floor(&router, &robot_ros, steps, zenoh::bytes::ZBytes::from(navrl_ros2::encode(&scan(wall_ns())))).await?;
+    timer_stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let timer_late_ms = timer.join().map_err(|_| anyhow::anyhow!("the reference timer panicked"))?;
+    let steal = cpu0.zip(cpu_ticks()).map(|((s0, t0), (s1, t1))| 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64);
     let _ = stop_tx.send(());
     let summary = robot.await??;
     for s in [robot_ros, robot_navrl, router] {
@@ -158,15 +178,96 @@ pub async fn run(b: RobotBench) -> Result<()> {
     }
     let (p50, p99, max) = quantiles(at20);
     let (f50, f99, fmax) = quantiles(flat);
+    let (z50, z99, _) = quantiles(floor);
     let st = &summary.stats;
     if !b.json {
         println!("20 Hz ({} scans, {missed} without a command): scan published to command received p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us", steps);
         println!("flat out: {flat_rate:.0} scans/s, p50 {f50:.0} us, p99 {f99:.0} us, max {fmax:.0} us");
+        println!("the transport alone (a scan echoed in a callback of the robot's ROS session, same router, 20 Hz): p50 {z50:.0} us, p99 {z99:.0} us");
+        if let Some(x) = steal {
+            println!("CPU time the hypervisor took from this machine meanwhile (steal): {x:.2} %");
+        }
+        println!("a bare timer thread beside it (same scheduling, same 10 ms tick, nothing else to do) woke at most {timer_late_ms:.2} ms late");
         println!("decision (robot's own): p50 {:.1} us, p99 {:.1} us; watchdog woke at most {:.2} ms late while {} MB weights messages were decoded and refused ({} refused)", st.decide_p50_us, st.decide_p99_us, st.watchdog_max_late_ms, big_len >> 20, st.weights_refused);
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed, "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused})
+        serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed, "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "floor_p50_us": z50.round(), "floor_p99_us": z99.round(), "steal_pct": steal.map(|x| (x * 100.0).round() / 100.0), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "timer_max_late_ms": (timer_late_ms * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused})
     );
     Ok(())
+}
+
+/// What Zenoh alone costs on this path: the router puts a scan-sized sample, a
+/// callback on the robot's ROS session answers with a command-sized one, the router's
+/// subscriber takes it; at 20 Hz, as the robot's scans come. `navrl robot`'s loop is
+/// this plus its decision and its thread hand-off.
+async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, samples: usize, payload: zenoh::bytes::ZBytes) -> Result<Vec<f64>> {
+    let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    let echo = robot.declare_publisher("navrl/bench/floor/out").await.map_err(z)?;
+    let _in = robot
+        .declare_subscriber("navrl/bench/floor/in")
+        .callback(move |_| {
+            use zenoh::Wait;
+            let _ = echo.put(vec![0u8; 52]).wait();
+        })
+        .await
+        .map_err(z)?;
+    let (tx, mut back) = tokio::sync::mpsc::unbounded_channel::<Instant>();
+    let _out = router.declare_subscriber("navrl/bench/floor/out").callback(move |_| {
+        let _ = tx.send(Instant::now());
+    }).await.map_err(z)?;
+    let p = router.declare_publisher("navrl/bench/floor/in").await.map_err(z)?;
+    // Until the declarations have met, a put reaches nobody.
+    let t0 = Instant::now();
+    loop {
+        p.put(payload.clone()).await.map_err(z)?;
+        if tokio::time::timeout(Duration::from_millis(100), back.recv()).await.is_ok() {
+            break;
+        }
+        anyhow::ensure!(t0.elapsed() < Duration::from_secs(10), "the transport floor's echo never answered");
+    }
+    let (period, mut next, mut out) = (Duration::from_millis(50), Instant::now(), vec![]);
+    for _ in 0..samples {
+        while back.try_recv().is_ok() {}
+        let t = Instant::now();
+        p.put(payload.clone()).await.map_err(z)?;
+        if let Ok(Some(at)) = tokio::time::timeout(Duration::from_millis(500), back.recv()).await {
+            out.push(at.duration_since(t).as_secs_f64() * 1e6);
+        }
+        next += period;
+        tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
+    }
+    Ok(out)
+}
+
+/// The machine's (steal, total) CPU ticks from /proc/stat: on a virtual machine, time
+/// the host ran something else while this one wanted its cores, which no code here
+/// can win back.
+fn cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+    Some((*v.get(7)?, v.iter().take(8).sum()))
+}
+
+/// A thread that only sleeps to the watchdog's tick (a fifth of the 50 ms period) under
+/// the watchdog's scheduling, and measures how late it wakes: the machine's own
+/// lateness, next to which the watchdog's is read. Returns the maximum (ms).
+fn reference_timer(priority: u8) -> (std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<f64>) {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    let h = std::thread::spawn(move || {
+        if priority > 0 {
+            let _ = navrl_inference::sched::realtime(priority);
+        }
+        let tick = Duration::from_millis(10);
+        let (mut next, mut max) = (Instant::now() + tick, Duration::ZERO);
+        while !s.load(std::sync::atomic::Ordering::Relaxed) {
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+            let late = Instant::now().saturating_duration_since(next);
+            max = max.max(late);
+            next = if late > tick { Instant::now() + tick } else { next + tick };
+        }
+        max.as_secs_f64() * 1e3
+    });
+    (stop, h)
 }

@@ -125,6 +125,16 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "safety" => vec![
             full(),
             Row { name: "warmup-20k", what: "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", apply: Some(|c| c.rollout.warmup_steps = 20_000), paper: Paper::default(), table: "d" },
+            Row {
+                name: "scan-warmup",
+                what: "the two that lowered collisions, together: the scan's carrot (arch.obs.goal = scan_carrot, robot preset) and 20,000 random steps per worker first",
+                apply: Some(|c| {
+                    c.arch.obs.goal = GoalInput::ScanCarrot;
+                    c.rollout.warmup_steps = 20_000;
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
             Row { name: "collision-40", what: "twice the collision penalty (env.reward.collision = -40)", apply: Some(|c| c.env.reward.collision = -40.0), paper: Paper::default(), table: "d" },
             Row {
                 name: "clearance-wide",
