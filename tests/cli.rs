@@ -154,3 +154,35 @@ fn bad_input_is_refused_with_a_named_error() {
     let out = navrl().args(["sim", "robot", "--world", world.to_str().unwrap()]).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("w.yaml"));
 }
+
+/// `navrl eval --period/--v-max/--v-min` drive every episode at those settings: the
+/// CSV's time per step is the period, the mean speed stays under the limit, and a
+/// reverse limit above 0 is refused by the flag's name.
+#[test]
+fn eval_overrides_drive_every_episode_at_the_given_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/policies/navrl-full.safetensors");
+    let world = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/robot-test.yaml");
+    let rows = |extra: &[&str], name: &str| -> Vec<(f64, f64, f64)> {
+        let csv = dir.path().join(name);
+        let mut args = vec!["eval", "--weights", shipped, "--split", "none", "--world", world, "--seeds", "2", "--csv", csv.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        run_ok(&args);
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let head: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+        let (steps, time, length) = (col("steps"), col("time_s"), col("path_length"));
+        text.lines().skip(1).map(|l| {
+            let r: Vec<&str> = l.split(',').collect();
+            (r[steps].parse().unwrap(), r[time].parse().unwrap(), r[length].parse().unwrap())
+        }).collect()
+    };
+    for (extra, period) in [(&[][..], 0.05), (&["--period", "0.1"][..], 0.1)] {
+        let r = rows(extra, &format!("p{period}.csv"));
+        assert!(!r.is_empty() && r.iter().all(|(s, t, _)| (t / s - period).abs() < 1e-3), "{extra:?}: {r:?}");
+    }
+    let slow = rows(&["--v-max", "0.3", "--v-min", "0"], "slow.csv");
+    assert!(!slow.is_empty() && slow.iter().all(|(_, t, l)| l / t <= 0.3 + 1e-3), "{slow:?}");
+    let out = navrl().args(["eval", "--weights", shipped, "--split", "none", "--world", world, "--v-min", "0.5"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--v-min"), "{}", String::from_utf8_lossy(&out.stderr));
+}

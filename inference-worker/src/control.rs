@@ -180,7 +180,7 @@ impl ControlLoop {
                 use navrl_policy::obs::GoalInput;
                 match (self.mode, p.arch.obs.goal) {
                     (Mode::Native, GoalInput::Target) => tracing::warn!("robot: policy v{} reads the final target (arch.obs.goal = target), which the native transport does not carry: it is given the carrot; use --ros for a plan with a target", p.version),
-                    (Mode::Native, GoalInput::ScanCarrot) => tracing::warn!("robot: policy v{} was trained on the scan's carrot (arch.obs.goal = scan_carrot); the native transport carries the simulator's map carrot", p.version),
+                    (Mode::Native, GoalInput::ScanCarrot) => tracing::warn!("robot: policy v{} was trained on the scan's carrot (arch.obs.goal = scan_carrot); the native transport carries the map's carrot unless its sender sends the scan's (`navrl sim robot --scan-carrot`)", p.version),
                     // docs/deployment.md, "The carrot": the cost measured on the field route.
                     (Mode::Ros, GoalInput::Carrot) => tracing::warn!("robot: policy v{} was trained on the map's carrot (arch.obs.goal = carrot), which steps back for walls only; this robot has no map and steps it back for every return of its scan, units too. Near units its carrot is one the policy never saw: train with arch.obs.goal = \"scan_carrot\"", p.version),
                     _ => {}

@@ -34,6 +34,10 @@ pub struct SimRobotOptions {
     pub keys: Keys,
     /// The robot id of navrl's keys (native mode) and of the stats it reads.
     pub id: String,
+    /// Native mode: the frame's goal is the carrot stepped back for every return of the
+    /// scan (`Env::scan_carrot`), for policies trained with `arch.obs.goal =
+    /// "scan_carrot"`; else the map's carrot. In ROS mode the robot takes its own.
+    pub scan_carrot: bool,
     /// A command older than this is no command (s).
     pub cmd_timeout: Duration,
     /// Longest wait for the first command.
@@ -99,7 +103,8 @@ struct RosOut {
 
 enum Out {
     Ros(Box<RosOut>),
-    Native(zenoh::pubsub::Publisher<'static>),
+    /// The publisher, and whether the goal is the scan's carrot.
+    Native(zenoh::pubsub::Publisher<'static>, bool),
 }
 
 /// Everything published about one step.
@@ -116,13 +121,13 @@ impl Out {
         let r = e.robot();
         let ns = wall_ns();
         match self {
-            Out::Native(p) => {
+            Out::Native(p, scan_carrot) => {
                 let sen = e.sensors();
                 let f = SensorFrame {
                     stamp_ns: ns,
                     pose: sen.pose,
                     velocity: sen.velocity,
-                    goal: sen.goal,
+                    goal: if *scan_carrot { e.scan_carrot() } else { sen.goal },
                     angle_min: sen.scan.angle_min,
                     angle_increment: sen.scan.angle_increment,
                     range_min: sen.scan.range_min,
@@ -219,7 +224,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: SimRo
                 .await
                 .map_err(z)?;
             keep.push(Box::new(sub));
-            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?)
+            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?, opts.scan_carrot)
         }
     };
     // The robot that drives this one publishes its stats under the run (its id is

@@ -57,6 +57,10 @@ pub struct SimRobotArgs {
     /// Write every episode here as CSV.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    /// navrl's keys: send the scan's carrot as the goal, for a policy trained with
+    /// `arch.obs.goal = "scan_carrot"` (also when `--config` says so).
+    #[arg(long)]
+    pub scan_carrot: bool,
 }
 
 pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
@@ -93,7 +97,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
         connect: a.connect.clone(),
         ..cfg.net.clone()
     };
-    let opts = navrl_simrobot::SimRobotOptions { scenarios, episodes, env: EnvConfig::default(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: a.id.clone(), cmd_timeout: Duration::from_millis(a.cmd_timeout_ms), wait_for_robot: Duration::from_secs_f64(a.wait_s) };
+    let opts = navrl_simrobot::SimRobotOptions { scenarios, episodes, env: EnvConfig::default(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: a.id.clone(), scan_carrot: a.scan_carrot || cfg.arch.obs.goal == navrl_policy::obs::GoalInput::ScanCarrot, cmd_timeout: Duration::from_millis(a.cmd_timeout_ms), wait_for_robot: Duration::from_secs_f64(a.wait_s) };
     let report = runtime()?.block_on(async move {
         let s = open_session(&net).await.context("the sim robot's session")?;
         let r = navrl_simrobot::run(s.clone(), a.ros.then(|| s.clone()), opts, shutdown_signal()).await;
