@@ -124,7 +124,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // terms) and seeds whose policy never leaves its start (a longer warm-up).
         "safety" => vec![
             full(),
-            Row { name: "warmup-20k", what: "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", apply: Some(|c| c.rollout.warmup_steps = 20_000), paper: Paper::default(), table: "d" },
+            warmup_20k(),
             Row {
                 name: "scan-warmup",
                 what: "the two that lowered collisions, together: the scan's carrot (arch.obs.goal = scan_carrot, robot preset) and 20,000 random steps per worker first",
@@ -147,12 +147,20 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 table: "d",
             },
         ],
+        // The one promising safety row, on more seeds (its first three are the safety
+        // preset's): copy docs/results-safety's full and warmup-20k runs to extend them.
+        "warmup" => vec![full(), warmup_20k()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
-        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, default, tiny)"),
+        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, default, tiny)"),
     })
+}
+
+/// A ten times longer warm-up: the safety preset's one promising row.
+fn warmup_20k() -> Row {
+    Row { name: "warmup-20k", what: "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", apply: Some(|c| c.rollout.warmup_steps = 20_000), paper: Paper::default(), table: "d" }
 }
 
 #[cfg(test)]
@@ -162,7 +170,7 @@ mod tests {
     #[test]
     fn every_row_is_a_valid_config_differing_from_full() {
         let full = NavrlConfig::default();
-        for r in ["paper", "robot", "safety"].iter().flat_map(|p| rows(p).unwrap()) {
+        for r in ["paper", "robot", "safety", "warmup"].iter().flat_map(|p| rows(p).unwrap()) {
             let Some(apply) = r.apply else { continue };
             let mut c = NavrlConfig::default();
             apply(&mut c);
