@@ -153,28 +153,42 @@ impl Gate {
     }
 }
 
+/// The watchdog's timer: sleeps to the next tick, five per control period, and says
+/// how late it woke. `navrl bench robot` runs a bare one beside the watchdog.
+pub struct Ticker {
+    tick: Duration,
+    next: Instant,
+}
+
+impl Ticker {
+    pub fn new(cfg: &RobotConfig) -> Ticker {
+        let tick = (cfg.period() / 5).max(Duration::from_millis(1));
+        Ticker { tick, next: Instant::now() + tick }
+    }
+
+    /// Sleeps until the next tick; returns how late it woke.
+    pub fn wait(&mut self) -> Duration {
+        std::thread::sleep(self.next.saturating_duration_since(Instant::now()));
+        let woke = Instant::now();
+        let late = woke.saturating_duration_since(self.next);
+        // A tick missed entirely (the machine stalled) is not made up in a burst.
+        self.next = if late > self.tick { woke + self.tick } else { self.next + self.tick };
+        late
+    }
+}
+
 /// Runs the watchdog until `stop` is set.
 pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
     let cfg = gate.cfg.clone();
     crate::sched::realtime_or_warn("watchdog", cfg.realtime_priority);
-    let tick = (cfg.period() / 5).max(Duration::from_millis(1));
-    let mut next = Instant::now() + tick;
-    let mut max_late = Duration::ZERO;
+    let mut ticker = Ticker::new(&cfg);
     // The first wake-up pays for the thread's start; it is not the timer's lateness.
     let mut first = true;
     while !stop.load(Ordering::Relaxed) {
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
+        let late = ticker.wait();
+        if !std::mem::take(&mut first) {
+            health.max_late_us.fetch_max(late.as_micros() as u64, Ordering::Relaxed);
         }
-        let woke = Instant::now();
-        let late = woke.saturating_duration_since(next);
-        if late > max_late && !std::mem::take(&mut first) {
-            max_late = late;
-            health.max_late_us.store(late.as_micros() as u64, Ordering::Relaxed);
-        }
-        // A tick missed entirely (the machine stalled) is not made up in a burst.
-        next = if late > tick { woke + tick } else { next + tick };
         if let Some(reason) = health.timer_reason(health.now(), &cfg) {
             gate.stop(&reason, health.version.load(Ordering::Relaxed), true);
         }

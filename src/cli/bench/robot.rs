@@ -77,7 +77,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
     if let Some(p) = b.realtime_priority {
         cfg.realtime_priority = p;
     }
-    let opts_priority = cfg.realtime_priority;
+    let timer_cfg = cfg.clone();
     let opts = navrl_inference::RobotOptions { cfg, ros: Some(Default::default()), keys: keys.clone(), id: "bench".into(), policy: None, arch: None, trust: navrl_proto::Trust::Key(key.verifying_key()) };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let robot = tokio::spawn(navrl_inference::run(robot_navrl.clone(), Some(robot_ros.clone()), opts, async move {
@@ -134,7 +134,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
     }
     let cpu0 = cpu_ticks();
-    let (timer_stop, timer) = reference_timer(opts_priority);
+    let (timer_stop, timer) = reference_timer(&timer_cfg);
     let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench", &key);
     big.tensors[0].data.0[0] += 1.0;
     let big = encode(&big);
@@ -249,23 +249,19 @@ fn cpu_ticks() -> Option<(u64, u64)> {
     Some((*v.get(7)?, v.iter().take(8).sum()))
 }
 
-/// A thread that only sleeps to the watchdog's tick (a fifth of the 50 ms period) under
-/// the watchdog's scheduling, and measures how late it wakes: the machine's own
-/// lateness, next to which the watchdog's is read. Returns the maximum (ms).
-fn reference_timer(priority: u8) -> (std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<f64>) {
+/// A thread that only sleeps on the watchdog's timer (`watchdog::Ticker`, the same
+/// tick) under the watchdog's scheduling, and measures how late it wakes: the
+/// machine's own lateness, next to which the watchdog's is read. Returns the maximum (ms).
+fn reference_timer(cfg: &navrl_inference::RobotConfig) -> (std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<f64>) {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let s = stop.clone();
+    let (s, cfg) = (stop.clone(), cfg.clone());
     let h = std::thread::spawn(move || {
-        if priority > 0 {
-            let _ = navrl_inference::sched::realtime(priority);
+        if cfg.realtime_priority > 0 {
+            let _ = navrl_inference::sched::realtime(cfg.realtime_priority);
         }
-        let tick = Duration::from_millis(10);
-        let (mut next, mut max) = (Instant::now() + tick, Duration::ZERO);
+        let (mut ticker, mut max) = (navrl_inference::watchdog::Ticker::new(&cfg), Duration::ZERO);
         while !s.load(std::sync::atomic::Ordering::Relaxed) {
-            std::thread::sleep(next.saturating_duration_since(Instant::now()));
-            let late = Instant::now().saturating_duration_since(next);
-            max = max.max(late);
-            next = if late > tick { Instant::now() + tick } else { next + tick };
+            max = max.max(ticker.wait());
         }
         max.as_secs_f64() * 1e3
     });
