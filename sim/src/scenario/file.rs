@@ -26,11 +26,19 @@ use crate::error::{Result, SimError};
 use crate::geom::{Obstacle, Rect, Vec2};
 use crate::lidar::LidarConfig;
 use crate::movers::{BehaviourSpec, MoverShape, MoverSpec, Span};
+use crate::plan::astar::PLAN_RES;
 use crate::robot::RobotConfig;
 use crate::rosmap::OccupancyMap;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// The most cells the planner's grid may have (about 410 m x 410 m at its 0.1 m): the
+/// grid and every search over it scale with the area, so a mistyped bound must be an
+/// error, not an allocation that fails or a world that takes minutes to build.
+pub const MAX_PLAN_CELLS: f64 = (1u64 << 24) as f64;
+/// The most waypoints a patrol draws for itself (each is searched for at every reset).
+pub const MAX_PATROL_COUNT: usize = 64;
 
 /// A static shape as written in a world file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -249,6 +257,9 @@ impl WorldFile {
                         if waypoints.is_empty() && *count == 0 {
                             return bad(fb("count"), "needs waypoints or a positive count".into());
                         }
+                        if *count > MAX_PATROL_COUNT {
+                            return bad(fb("count"), format!("must be at most {MAX_PATROL_COUNT}, got {count}"));
+                        }
                         if !waypoints.iter().all(fin2) {
                             return bad(fb("waypoints"), "must be finite".into());
                         }
@@ -332,6 +343,11 @@ impl WorldFile {
             (None, Some(mb)) => mb,
             (None, None) => return Err(SimError::invalid(name, "bounds", "required when no map gives them")),
         };
+        let size = bounds.size();
+        let cells = (size.x as f64 / PLAN_RES as f64).ceil() * (size.y as f64 / PLAN_RES as f64).ceil();
+        if !(cells <= MAX_PLAN_CELLS) {
+            return Err(SimError::invalid(name, "bounds", format!("{} m x {} m is too large: the planner's {PLAN_RES} m grid would have {cells:.3e} cells, more than {MAX_PLAN_CELLS:.0}", size.x, size.y)));
+        }
         if self.walls {
             let (a, b) = (bounds.min, bounds.max);
             let c = [a, Vec2::new(b.x, a.y), b, Vec2::new(a.x, b.y)];
@@ -374,12 +390,20 @@ mod tests {
             (OK.replace("start: [1, 1]", "start: [1]"), "start"),
             (format!("{OK}control_period: 0\n"), "control_period"),
             (format!("{OK}lidar: {{beams: 0}}\n"), "lidar.beams"),
+            (format!("{OK}movers:\n  - {{shape: {{type: disc, radius: 0.3}}, start: [2, 2], speed: 0.5, behaviours: [{{type: patrol, count: 1000000000000}}]}}\n"), "movers[0].behaviours[0].count"),
             (format!("{OK}movers:\n  - {{shape: {{type: disc, radius: 0.3}}, start: [2, 2], speed: [0.5, 0.1], behaviours: [{{type: bounce}}]}}\n"), "movers[0].speed"),
         ];
         for (text, field) in cases {
             let e = WorldFile::parse(&text, "w.yaml").unwrap_err().to_string();
             assert!(e.contains(field) && e.starts_with("w.yaml"), "{field}: {e}");
         }
+        for bounds in ["[[0, 0], [1e30, 10]]", "[[-3e38, -3e38], [3e38, 3e38]]", "[[0, 0], [500, 500]]"] {
+            let wf = WorldFile::parse(&OK.replace("[[0, 0], [10, 10]]", bounds), "w.yaml").unwrap();
+            let Err(e) = wf.resolve(Path::new("."), "w.yaml") else { panic!("{bounds} resolved") };
+            let e = e.to_string();
+            assert!(e.starts_with("w.yaml") && e.contains("bounds") && e.contains("too large"), "{bounds}: {e}");
+        }
+        assert!(WorldFile::parse(&OK.replace("[[0, 0], [10, 10]]", "[[0, 0], [400, 400]]"), "w.yaml").unwrap().resolve(Path::new("."), "w.yaml").is_ok());
         let e = WorldFile::parse("statics: [{type: blob}]", "w.yaml").unwrap_err().to_string();
         assert!(e.contains("w.yaml") && e.contains("blob"), "{e}");
         let e = WorldFile::parse(&OK.replace("radius: 1", "radius: 1, colour: red"), "w.yaml").unwrap_err().to_string();
