@@ -5,6 +5,11 @@
 //! gate; a refused input is answered with a stop at once. A decision that overruns the
 //! period is not published (the watchdog has stopped the robot by then). New weights
 //! are picked up from the installer between decisions.
+//!
+//! The pass runs on the Zenoh callback that delivered the input, as a ROS 2 node's
+//! scan callback would: handing each scan to another thread costs a wake-up, which on
+//! a virtual machine is most of a decision's latency. The control thread takes any
+//! input that arrives while a pass is running, and picks up weights when no scans come.
 
 use crate::config::RobotConfig;
 use crate::controller::{Controller, Observation, Stop};
@@ -14,7 +19,7 @@ use crate::installer::Installer;
 use crate::tf::Tf2;
 use crate::watchdog::{Gate, Health};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Condvar, Mutex, TryLockError};
 use std::time::Instant;
 
 /// Where the goal comes from.
@@ -47,7 +52,6 @@ pub struct ControlLoop {
     follower: Option<Follower>,
     target: Option<[f64; 2]>,
     scan: Scan,
-    last_scan: u64,
     last_plan: u64,
     warned_laser: bool,
     /// Where the last decision placed the robot: a jump is a new episode.
@@ -64,7 +68,7 @@ enum Work {
 
 impl ControlLoop {
     pub fn new(cfg: RobotConfig, mode: Mode, base_frame: String) -> ControlLoop {
-        ControlLoop { controller: Controller::new(cfg.clone()), cfg, mode, base_frame, follower: None, target: None, scan: Scan::default(), last_scan: 0, last_plan: 0, warned_laser: false, last_pose: None }
+        ControlLoop { controller: Controller::new(cfg.clone()), cfg, mode, base_frame, follower: None, target: None, scan: Scan::default(), last_plan: 0, warned_laser: false, last_pose: None }
     }
 
     /// Reads what is new under the lock; the decision itself runs outside it.
@@ -72,10 +76,10 @@ impl ControlLoop {
         if let Some(f) = inp.fault.take() {
             return Work::Fault(f);
         }
-        if inp.scan_seq == self.last_scan {
+        if inp.scan_seq == inp.scan_taken {
             return Work::Idle;
         }
-        self.last_scan = inp.scan_seq;
+        inp.scan_taken = inp.scan_seq;
         if !self.controller.has_policy() {
             return Work::Refuse(Stop::NoWeights);
         }
@@ -167,63 +171,118 @@ impl ControlLoop {
         let o = Observation { pose: [pose.x as f32, pose.y as f32, pose.yaw as f32], velocity, goal, target, scan: &self.scan, reset };
         self.controller.decide(&o)
     }
+}
 
-    /// The loop's thread: runs until `stop`.
-    pub fn run(mut self, shared: Arc<Shared>, health: Arc<Health>, gate: Arc<Gate>, installer: Arc<Installer>, stop: Arc<AtomicBool>) {
-        let period = self.cfg.period();
-        // One below the watchdog, which must be able to preempt a decision.
-        if self.cfg.realtime_priority > 0 {
-            crate::sched::realtime_or_warn("control", self.cfg.realtime_priority.saturating_sub(1).max(1));
+/// The control loop with what a pass needs, shared by the inputs' callbacks (which
+/// run a pass at once) and the control thread (which runs the passes they could not).
+pub struct Driver {
+    lp: Mutex<ControlLoop>,
+    shared: Arc<Shared>,
+    health: Arc<Health>,
+    gate: Arc<Gate>,
+    installer: Arc<Installer>,
+    stop: AtomicBool,
+}
+
+impl Driver {
+    pub fn new(lp: ControlLoop, shared: Arc<Shared>, health: Arc<Health>, gate: Arc<Gate>, installer: Arc<Installer>) -> Arc<Driver> {
+        Arc::new(Driver { lp: Mutex::new(lp), shared, health, gate, installer, stop: AtomicBool::new(false) })
+    }
+
+    /// Ends the passes: when it returns, none is running and none will run, so that
+    /// the shutdown's stop is the last command.
+    pub fn shut(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+        self.shared.wake.notify_all();
+        drop(self.lp.lock());
+    }
+
+    pub fn shared(&self) -> &Shared {
+        &self.shared
+    }
+
+    /// From an input's callback, after the input is stored: a pass now, unless one is
+    /// running, whose thread then takes this input when it is done.
+    pub fn kick(&self) {
+        let mut lp = match self.lp.try_lock() {
+            Ok(lp) => lp,
+            Err(TryLockError::Poisoned(p)) => p.into_inner(),
+            Err(TryLockError::WouldBlock) => return self.shared.wake.notify_one(),
+        };
+        // Read under the lock, which `shut` takes after setting it.
+        if !self.stop.load(Ordering::SeqCst) {
+            self.pass(&mut lp);
         }
-        while !stop.load(Ordering::Relaxed) {
-            if let Some(p) = installer.take() {
-                use navrl_policy::obs::GoalInput;
-                match (self.mode, p.arch.obs.goal) {
-                    (Mode::Native, GoalInput::Target) => tracing::warn!("robot: policy v{} reads the final target (arch.obs.goal = target), which the native transport does not carry: it is given the carrot; use --ros for a plan with a target", p.version),
-                    (Mode::Native, GoalInput::ScanCarrot) => tracing::warn!("robot: policy v{} was trained on the scan's carrot (arch.obs.goal = scan_carrot); the native transport carries the map's carrot unless its sender sends the scan's (`navrl sim robot --scan-carrot`)", p.version),
-                    // docs/deployment.md, "The carrot": the cost measured on the field route.
-                    (Mode::Ros, GoalInput::Carrot) => tracing::warn!("robot: policy v{} was trained on the map's carrot (arch.obs.goal = carrot), which steps back for walls only; this robot has no map and steps it back for every return of its scan, units too. Near units its carrot is one the policy never saw: train with arch.obs.goal = \"scan_carrot\"", p.version),
-                    _ => {}
+    }
+
+    /// The control thread: runs until `shut`.
+    pub fn run(&self) {
+        let (period, prio) = {
+            let lp = self.lp.lock().unwrap_or_else(|p| p.into_inner());
+            (lp.cfg.period(), lp.cfg.realtime_priority)
+        };
+        // One below the watchdog, which must be able to preempt a decision.
+        if prio > 0 {
+            crate::sched::realtime_or_warn("control", prio.saturating_sub(1).max(1));
+        }
+        loop {
+            {
+                let inp = self.shared.lock();
+                if !inp.pending() && !self.stop.load(Ordering::SeqCst) {
+                    drop(self.shared.wake.wait_timeout(inp, period));
                 }
-                health.version.store(p.version, Ordering::Release);
-                if let Some(old) = self.controller.set_policy(p) {
-                    installer.retire(old);
-                }
-                health.has_policy.store(true, Ordering::Release);
             }
-            let work = {
-                let mut inp = shared.lock();
-                let mut w = self.take_work(&mut inp);
-                if matches!(w, Work::Idle) {
-                    inp = shared.wake.wait_timeout(inp, period).unwrap_or_else(|p| p.into_inner()).0;
-                    w = self.take_work(&mut inp);
+            let mut lp = self.lp.lock().unwrap_or_else(|p| p.into_inner());
+            if self.stop.load(Ordering::SeqCst) {
+                return;
+            }
+            self.pass(&mut lp);
+        }
+    }
+
+    /// New weights if any, then whatever the inputs hold: a decision, a stop, or nothing.
+    fn pass(&self, lp: &mut ControlLoop) {
+        let (health, gate, installer) = (&self.health, &self.gate, &self.installer);
+        if let Some(p) = installer.take() {
+            use navrl_policy::obs::GoalInput;
+            match (lp.mode, p.arch.obs.goal) {
+                (Mode::Native, GoalInput::Target) => tracing::warn!("robot: policy v{} reads the final target (arch.obs.goal = target), which the native transport does not carry: it is given the carrot; use --ros for a plan with a target", p.version),
+                (Mode::Native, GoalInput::ScanCarrot) => tracing::warn!("robot: policy v{} was trained on the scan's carrot (arch.obs.goal = scan_carrot); the native transport carries the map's carrot unless its sender sends the scan's (`navrl sim robot --scan-carrot`)", p.version),
+                // docs/deployment.md, "The carrot": the cost measured on the field route.
+                (Mode::Ros, GoalInput::Carrot) => tracing::warn!("robot: policy v{} was trained on the map's carrot (arch.obs.goal = carrot), which steps back for walls only; this robot has no map and steps it back for every return of its scan, units too. Near units its carrot is one the policy never saw: train with arch.obs.goal = \"scan_carrot\"", p.version),
+                _ => {}
+            }
+            health.version.store(p.version, Ordering::Release);
+            if let Some(old) = lp.controller.set_policy(p) {
+                installer.retire(old);
+            }
+            health.has_policy.store(true, Ordering::Release);
+        }
+        let work = lp.take_work(&mut self.shared.lock());
+        let version = lp.controller.version();
+        let period = lp.cfg.period();
+        match work {
+            Work::Idle => {}
+            // A stop for a reason already stopped for within the period is not
+            // repeated: a flood of bad input is not a flood of commands.
+            Work::Fault(f) => gate.stop(&Stop::Malformed(f), version, true),
+            Work::Refuse(s) => gate.stop(&s, version, true),
+            Work::Decide { arrival, pose, velocity, goal, reset } => {
+                health.deciding_since.store(health.now(), Ordering::Release);
+                let t = Instant::now();
+                let d = lp.decide(pose, velocity, goal, reset);
+                let took = t.elapsed();
+                health.deciding_since.store(0, Ordering::Release);
+                let timer = health.timer_reason(health.now(), &lp.cfg);
+                match (d, timer) {
+                    _ if took > period => gate.stop(&Stop::Overrun(took.as_micros() as u64), version, true),
+                    (Ok(_), Some(s)) => gate.stop(&s, version, true),
+                    (Ok((v, w)), None) => gate.go(v, w, version),
+                    (Err(s), _) => gate.stop(&s, version, true),
                 }
-                w
-            };
-            let version = self.controller.version();
-            match work {
-                Work::Idle => {}
-                // A stop for a reason already stopped for within the period is not
-                // repeated: a flood of bad input is not a flood of commands.
-                Work::Fault(f) => gate.stop(&Stop::Malformed(f), version, true),
-                Work::Refuse(s) => gate.stop(&s, version, true),
-                Work::Decide { arrival, pose, velocity, goal, reset } => {
-                    health.deciding_since.store(health.now(), Ordering::Release);
-                    let t = Instant::now();
-                    let d = self.decide(pose, velocity, goal, reset);
-                    let took = t.elapsed();
-                    health.deciding_since.store(0, Ordering::Release);
-                    let timer = health.timer_reason(health.now(), &self.cfg);
-                    match (d, timer) {
-                        _ if took > period => gate.stop(&Stop::Overrun(took.as_micros() as u64), version, true),
-                        (Ok(_), Some(s)) => gate.stop(&s, version, true),
-                        (Ok((v, w)), None) => gate.go(v, w, version),
-                        (Err(s), _) => gate.stop(&s, version, true),
-                    }
-                    let mut c = gate.counters.lock().unwrap_or_else(|p| p.into_inner());
-                    c.decide_us.push(took.as_secs_f32() * 1e6);
-                    c.loop_us.push(arrival.elapsed().as_secs_f32() * 1e6);
-                }
+                let mut c = gate.counters.lock().unwrap_or_else(|p| p.into_inner());
+                c.decide_us.push(took.as_secs_f32() * 1e6);
+                c.loop_us.push(arrival.elapsed().as_secs_f32() * 1e6);
             }
         }
     }

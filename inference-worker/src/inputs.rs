@@ -210,6 +210,8 @@ pub struct Inputs {
     pub scan: Option<(Scan, Instant)>,
     /// Bumped for every accepted scan: the control loop decides once per scan.
     pub scan_seq: u64,
+    /// The last scan the control loop took.
+    pub scan_taken: u64,
     pub odom: Option<(Odom, Instant)>,
     pub plan: Option<Plan>,
     /// Bumped for every plan or goal, so the loop restarts its path tracking.
@@ -228,6 +230,11 @@ pub struct Inputs {
 }
 
 impl Inputs {
+    /// Whether the control loop has something to take: a scan or a refusal.
+    pub fn pending(&self) -> bool {
+        self.fault.is_some() || self.scan_seq != self.scan_taken
+    }
+
     /// Counts a message on `topic`; a refusal becomes the pending fault.
     pub fn count(&mut self, topic: &'static str, res: Result<(), (&'static str, String)>) {
         let c = self.counts.entry(topic).or_default();

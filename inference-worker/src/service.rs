@@ -1,12 +1,13 @@
 //! `navrl robot` on Zenoh: the threads of the inference worker and what feeds them.
 //!
 //! - inputs arrive on Zenoh's callbacks, are decoded and bounded there
-//!   ([`crate::inputs`]) and wake the control loop; a refused one is counted and
-//!   answered with a stop;
+//!   ([`crate::inputs`]), and the control loop's pass runs there too: a scan is
+//!   decided on at once, a refused input is counted and answered with a stop;
 //! - weights from `navrl/<run>/weights` (with a late-join `get`) go to the installer's
 //!   mailbox, or a policy file is installed once and the topic is not subscribed;
-//! - three threads: the control loop (one decision per scan), the watchdog (its own
-//!   timer) and the installer (decoding at a lower priority);
+//! - three threads: the control thread (the passes that a callback found running,
+//!   and weights when no scan comes), the watchdog (its own timer) and the installer
+//!   (decoding at a lower priority);
 //! - stats every second on `navrl/<run>/stats/robot/<id>`, a liveliness token on
 //!   `navrl/<run>/alive/robot/<id>`.
 //!
@@ -16,7 +17,7 @@
 //! `TwistStamped` out), with the robot announced in the ROS graph as a node.
 
 use crate::config::{RobotConfig, RosConfig};
-use crate::control::{ControlLoop, Mode, Shared};
+use crate::control::{ControlLoop, Driver, Mode, Shared};
 use crate::controller::Stop;
 use crate::inputs::{self, Inputs, Odom, Plan, Scan};
 use crate::installer::Installer;
@@ -76,9 +77,10 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     let installer = Installer::new(opts.arch.clone(), opts.trust.clone());
     let last_stamp = Arc::new(AtomicU64::new(0));
 
-    // Outputs and inputs of the chosen transport; the handles live until the end.
+    // The command sink first: the gate, and the driver that the inputs' callbacks run,
+    // publish through it. The handles live until the end.
     let mut keep: Vec<Box<dyn std::any::Any + Send>> = vec![];
-    let (sink, base_frame): (Box<dyn CmdSink>, String) = match (&opts.ros, &ros) {
+    let (sink, base_frame, node): (Box<dyn CmdSink>, String, Option<Node>) = match (&opts.ros, &ros) {
         (Some(rc), Some(rs)) => {
             let node = Node::new(rs.clone(), NodeConfig::from_env(&rc.node_name, &rc.namespace)?).await?;
             let sink: Box<dyn CmdSink> = if rc.twist_stamped {
@@ -87,18 +89,23 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
                 Box::new(RosSink::Plain(node.publisher::<Twist>(&rc.cmd_topic, Qos::DEFAULT).await?))
             };
             tracing::info!("robot: ROS 2 node {} in namespace {} (domain {})", rc.node_name, rc.namespace, node.config().domain);
-            subscribe_ros(&node, rc, &cfg, &shared, &health, &mut keep).await?;
-            keep.push(Box::new(node));
-            (sink, rc.base_frame.clone())
+            (sink, rc.base_frame.clone(), Some(node))
         }
         (Some(_), None) => anyhow::bail!("ROS mode needs a session to the ROS graph"),
         (None, _) => {
             let p = navrl.declare_publisher(opts.keys.robot_cmd(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?;
-            subscribe_native(&navrl, &opts, &cfg, &shared, &health, &last_stamp, &mut keep).await?;
-            (Box::new(NativeSink { publisher: p, stamp: last_stamp.clone() }), String::new())
+            (Box::new(NativeSink { publisher: p, stamp: last_stamp.clone() }), String::new(), None)
         }
     };
     let gate = Arc::new(Gate::new(sink, counters.clone(), cfg.clone()));
+    let driver = Driver::new(ControlLoop::new(cfg.clone(), mode, base_frame), shared.clone(), health.clone(), gate.clone(), installer.clone());
+    match (&opts.ros, node) {
+        (Some(rc), Some(node)) => {
+            subscribe_ros(&node, rc, &cfg, &driver, &health, &mut keep).await?;
+            keep.push(Box::new(node));
+        }
+        _ => subscribe_native(&navrl, &opts, &cfg, &driver, &health, &last_stamp, &mut keep).await?,
+    }
 
     // Weights: a file, or the topic with a late-join get.
     match opts.policy.clone() {
@@ -127,9 +134,8 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
         let wd = std::thread::Builder::new().name("robot-watchdog".into()).spawn(move || watchdog::run(h, g, s))?;
         let inst = installer.clone();
         let ins = std::thread::Builder::new().name("robot-installer".into()).spawn(move || inst.run())?;
-        let lp = ControlLoop::new(cfg.clone(), mode, base_frame);
-        let (sh, h, g, i, s) = (shared.clone(), health.clone(), gate.clone(), installer.clone(), stop.clone());
-        let cl = std::thread::Builder::new().name("robot-control".into()).spawn(move || lp.run(sh, h, g, i, s))?;
+        let d = driver.clone();
+        let cl = std::thread::Builder::new().name("robot-control".into()).spawn(move || d.run())?;
         [wd, ins, cl]
     };
     tracing::info!("robot {} up: {:.0} Hz, stale after {} ms, emergency distance {} m", opts.id, 1.0 / cfg.control_period, cfg.stale_ms, cfg.emergency_distance);
@@ -145,9 +151,9 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
             }
         }
     }
+    driver.shut();
     stop.store(true, Ordering::Relaxed);
     installer.stop.store(true, Ordering::Relaxed);
-    shared.wake.notify_all();
     for t in threads {
         if t.join().is_err() {
             anyhow::bail!("a robot thread panicked");
@@ -191,24 +197,22 @@ fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, insta
     }
 }
 
-/// Counts a message, stores it when accepted, and wakes the control loop.
-fn accept(shared: &Shared, topic: &'static str, res: Result<(), (&'static str, String)>) {
-    let mut inp = shared.lock();
-    inp.count(topic, res);
-    drop(inp);
-    shared.wake.notify_one();
+/// Counts a message (stored by then, when accepted) and runs the control loop's pass.
+fn accept(driver: &Driver, topic: &'static str, res: Result<(), (&'static str, String)>) {
+    driver.shared().lock().count(topic, res);
+    driver.kick();
 }
 
 async fn subscribe_native(
     s: &zenoh::Session,
     opts: &RobotOptions,
     cfg: &RobotConfig,
-    shared: &Arc<Shared>,
+    driver: &Arc<Driver>,
     health: &Arc<Health>,
     last_stamp: &Arc<AtomicU64>,
     keep: &mut Vec<Box<dyn std::any::Any + Send>>,
 ) -> anyhow::Result<()> {
-    let (sh, h, c, st) = (shared.clone(), health.clone(), cfg.clone(), last_stamp.clone());
+    let (d, h, c, st) = (driver.clone(), health.clone(), cfg.clone(), last_stamp.clone());
     let sub = s
         .declare_subscriber(opts.keys.robot_sensors(&opts.id))
         .callback(move |sample| {
@@ -218,7 +222,7 @@ async fn subscribe_native(
                 inputs::from_frame(&f, &c).map(|x| (x, reset)).map_err(|e| ("invalid", e))
             });
             let res = parsed.map(|((scan, odom, goal), reset)| {
-                let mut inp = sh.lock();
+                let mut inp = d.shared().lock();
                 st.store(scan.stamp_ns, Ordering::Relaxed);
                 inp.clock.observe(scan.stamp_ns, at);
                 inp.scan = Some((scan, at));
@@ -230,7 +234,7 @@ async fn subscribe_native(
                 h.mark(&h.last_scan, at);
                 h.mark(&h.last_odom, at);
             });
-            accept(&sh, "sensors", res);
+            accept(&d, "sensors", res);
         })
         .await
         .map_err(z)?;
@@ -245,25 +249,22 @@ async fn ros_sub<M: RosMessage + 'static>(
     qos: Qos,
     label: &'static str,
     limit: usize,
-    shared: &Arc<Shared>,
+    driver: &Arc<Driver>,
     keep: &mut Vec<Box<dyn std::any::Any + Send>>,
     handle: impl Fn(M, Instant, &mut Inputs) -> Result<(), String> + Send + Sync + 'static,
 ) -> anyhow::Result<()> {
     let (t, token) = node.subscription::<M>(topic, qos).await?;
-    let sh = shared.clone();
+    let d = driver.clone();
     let sub = node
         .session()
         .declare_subscriber(t.key.clone())
         .callback(move |sample| {
             let at = Instant::now();
             let res = match navrl_ros2::decode::<M>(&sample.payload().to_bytes(), limit) {
-                Ok(m) => {
-                    let mut inp = sh.lock();
-                    handle(m, at, &mut inp).map_err(|e| ("invalid", e))
-                }
+                Ok(m) => handle(m, at, &mut d.shared().lock()).map_err(|e| ("invalid", e)),
                 Err(e) => Err((e.reason(), e.to_string())),
             };
-            accept(&sh, label, res);
+            accept(&d, label, res);
         })
         .await
         .map_err(z)?;
@@ -273,10 +274,10 @@ async fn ros_sub<M: RosMessage + 'static>(
     Ok(())
 }
 
-async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &Arc<Shared>, health: &Arc<Health>, keep: &mut Vec<Box<dyn std::any::Any + Send>>) -> anyhow::Result<()> {
+async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, driver: &Arc<Driver>, health: &Arc<Health>, keep: &mut Vec<Box<dyn std::any::Any + Send>>) -> anyhow::Result<()> {
     let scan_limit = 64 + cfg.max_beams * 8 + 4096;
     let (c, h) = (cfg.clone(), health.clone());
-    ros_sub::<LaserScan>(node, &rc.scan_topic, Qos::SENSOR_DATA, "scan", scan_limit, shared, keep, move |m, at, inp| {
+    ros_sub::<LaserScan>(node, &rc.scan_topic, Qos::SENSOR_DATA, "scan", scan_limit, driver, keep, move |m, at, inp| {
         let s = Scan::from_ros(&m, &c)?;
         inp.scan = Some((s, at));
         inp.scan_seq += 1;
@@ -285,7 +286,7 @@ async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &
     })
     .await?;
     let h = health.clone();
-    ros_sub::<Odometry>(node, &rc.odom_topic, Qos::DEFAULT, "odom", 4096, shared, keep, move |m, at, inp| {
+    ros_sub::<Odometry>(node, &rc.odom_topic, Qos::DEFAULT, "odom", 4096, driver, keep, move |m, at, inp| {
         let o = Odom::from_ros(&m)?;
         inp.clock.observe(o.stamp_ns, at);
         inp.odom = Some((o, at));
@@ -295,14 +296,14 @@ async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &
     .await?;
     let c = cfg.clone();
     let plan_limit = 64 + cfg.max_plan_poses * 96;
-    ros_sub::<Path>(node, &rc.plan_topic, Qos::DEFAULT, "plan", plan_limit, shared, keep, move |m, _at, inp| {
+    ros_sub::<Path>(node, &rc.plan_topic, Qos::DEFAULT, "plan", plan_limit, driver, keep, move |m, _at, inp| {
         inp.plan = Some(Plan::from_ros(&m, &c)?);
         inp.pending_goal = None;
         inp.plan_seq += 1;
         Ok(())
     })
     .await?;
-    ros_sub::<PoseStamped>(node, &rc.goal_topic, Qos::DEFAULT, "goal", 4096, shared, keep, move |m, _at, inp| {
+    ros_sub::<PoseStamped>(node, &rc.goal_topic, Qos::DEFAULT, "goal", 4096, driver, keep, move |m, _at, inp| {
         inp.pending_goal = Some(Plan::goal_from_ros(&m)?);
         inp.plan = None;
         inp.plan_seq += 1;
@@ -313,7 +314,7 @@ async fn subscribe_ros(node: &Node, rc: &RosConfig, cfg: &RobotConfig, shared: &
     for (topic, fixed, label) in [(&rc.tf_topic, false, "tf"), (&rc.tf_static_topic, true, "tf_static")] {
         let c = cfg.clone();
         let qos = if fixed { Qos { durability: navrl_ros2::names::Durability::TransientLocal, depth: 1, ..Qos::DEFAULT } } else { Qos { depth: 100, ..Qos::DEFAULT } };
-        ros_sub::<TfMessage>(node, topic, qos, label, tf_limit, shared, keep, move |m, _at, inp| {
+        ros_sub::<TfMessage>(node, topic, qos, label, tf_limit, driver, keep, move |m, _at, inp| {
             for (parent, child, t, stamp) in inputs::transforms_from_ros(&m, &c)? {
                 if !inp.tf.insert(&parent, &child, t, stamp, fixed) {
                     return Err(format!("tf: transform {parent} -> {child} refused (self loop or more than {} frames)", crate::tf::MAX_FRAMES));
