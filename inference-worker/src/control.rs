@@ -287,3 +287,84 @@ impl Driver {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::inputs::Odom;
+    use crate::watchdog::CmdSink;
+    use std::time::Duration;
+
+    type Sent = Mutex<Vec<(f32, Option<&'static str>)>>;
+    struct Record(Sent);
+    impl CmdSink for Arc<Record> {
+        fn send(&self, v: f32, _w: f32, stop: Option<(&Stop, &str)>, _version: u64) {
+            self.0.lock().unwrap().push((v, stop.map(|(s, _)| s.label())));
+        }
+    }
+
+    /// A native-mode driver with a policy waiting in the installer.
+    fn driver() -> (Arc<Driver>, Arc<Record>) {
+        let cfg = RobotConfig::default();
+        let rec = Arc::new(Record(Mutex::new(vec![])));
+        let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Condvar::new() });
+        let gate = Arc::new(Gate::new(Box::new(rec.clone()), Default::default(), cfg.clone()));
+        let installer = Installer::new(None, navrl_proto::Trust::Anyone);
+        installer.install_now(crate::controller::tests::policy(1));
+        let lp = ControlLoop::new(cfg, Mode::Native, String::new());
+        (Driver::new(lp, shared, Arc::new(Health::new(false)), gate, installer), rec)
+    }
+
+    /// What a sensor callback stores before it kicks.
+    fn scan_arrives(d: &Driver) {
+        let at = Instant::now();
+        d.health.mark(&d.health.last_scan, at);
+        let mut inp = d.shared().lock();
+        let scan = Scan { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.05, range_max: 6.0, ranges: vec![3.0; 180], ..Default::default() };
+        inp.scan = Some((scan, at));
+        inp.scan_seq += 1;
+        inp.odom = Some((Odom::default(), at));
+        inp.native_goal = Some([5.0, 0.0]);
+    }
+
+    fn sent(r: &Record) -> Vec<(f32, Option<&'static str>)> {
+        r.0.lock().unwrap().clone()
+    }
+
+    #[test]
+    fn a_scan_is_decided_on_the_callback_that_kicks_and_none_after_shut() {
+        let (d, rec) = driver();
+        scan_arrives(&d);
+        d.kick();
+        let s = sent(&rec);
+        assert!(s.len() == 1 && s[0].1.is_none() && s[0].0 > 0.0, "one command that moves, published before kick returned: {s:?}");
+        d.kick();
+        assert_eq!(sent(&rec).len(), 1, "a kick with no new scan decides nothing");
+        d.shut();
+        scan_arrives(&d);
+        d.kick();
+        assert_eq!(sent(&rec).len(), 1, "no decision after shut: {:?}", sent(&rec));
+    }
+
+    #[test]
+    fn the_control_thread_decides_a_scan_that_came_while_a_pass_ran() {
+        let (d, rec) = driver();
+        let t = {
+            let d = d.clone();
+            std::thread::spawn(move || d.run())
+        };
+        let held = d.lp.lock().unwrap();
+        scan_arrives(&d);
+        d.kick();
+        assert!(sent(&rec).is_empty(), "the kick found a pass running and left the scan to the thread");
+        drop(held);
+        let t0 = Instant::now();
+        while sent(&rec).is_empty() && t0.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let s = sent(&rec);
+        assert!(s.len() == 1 && s[0].1.is_none(), "the thread decided the scan once: {s:?}");
+        d.shut();
+        t.join().unwrap();
+    }
+}

@@ -201,7 +201,7 @@ fn front_min(s: &Scan, half: f32) -> (f32, usize) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use navrl_policy::{Arch, Ddpg};
 
@@ -210,7 +210,7 @@ mod tests {
     }
 
     /// A policy that wants to accelerate (output bias towards +1).
-    fn policy(version: u64) -> Policy {
+    pub(crate) fn policy(version: u64) -> Policy {
         let (arch, mut d) = learner();
         d.actor.body.layers.last_mut().unwrap().b.as_mut().unwrap().value.iter_mut().for_each(|b| *b = 5.0);
         Policy::from_bundle(&d.export_policy(version), Some(&arch)).unwrap()
