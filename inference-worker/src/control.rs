@@ -291,7 +291,7 @@ impl Driver {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::inputs::Odom;
+    use crate::inputs::{Odom, Plan};
     use crate::watchdog::CmdSink;
     use std::time::Duration;
 
@@ -303,15 +303,19 @@ mod tests {
         }
     }
 
-    /// A native-mode driver with a policy waiting in the installer.
     fn driver() -> (Arc<Driver>, Arc<Record>) {
+        driver_in(Mode::Native)
+    }
+
+    /// A driver with a policy waiting in the installer.
+    fn driver_in(mode: Mode) -> (Arc<Driver>, Arc<Record>) {
         let cfg = RobotConfig::default();
         let rec = Arc::new(Record(Mutex::new(vec![])));
         let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Condvar::new() });
         let gate = Arc::new(Gate::new(Box::new(rec.clone()), Default::default(), cfg.clone()));
         let installer = Installer::new(None, navrl_proto::Trust::Anyone);
         installer.install_now(crate::controller::tests::policy(1));
-        let lp = ControlLoop::new(cfg, Mode::Native, String::new());
+        let lp = ControlLoop::new(cfg, mode, "base_link".into());
         (Driver::new(lp, shared, Arc::new(Health::new(false)), gate, installer), rec)
     }
 
@@ -366,5 +370,23 @@ mod tests {
         assert!(s.len() == 1 && s[0].1.is_none(), "the thread decided the scan once: {s:?}");
         d.shut();
         t.join().unwrap();
+    }
+
+    #[test]
+    fn a_plan_in_a_frame_that_tf_cannot_reach_is_answered_with_a_frame_stop() {
+        let (d, rec) = driver_in(Mode::Ros);
+        scan_arrives(&d);
+        {
+            let (mut inp, at, stamp) = (d.shared().lock(), Instant::now(), 1_000_000_000);
+            inp.clock.observe(stamp, at);
+            if let Some((s, _)) = inp.scan.as_mut() {
+                s.stamp_ns = stamp;
+            }
+            inp.odom = Some((Odom { frame: "odom".into(), stamp_ns: stamp, ..Default::default() }, at));
+            inp.plan = Some(Plan { frame: "map".into(), points: vec![[0.0, 0.0], [5.0, 0.0]], straight: false });
+            inp.plan_seq += 1;
+        }
+        d.kick();
+        assert_eq!(sent(&rec), vec![(0.0, Some("frame"))], "no map -> odom transform: a stop, not a command");
     }
 }

@@ -232,4 +232,18 @@ mod tests {
         let c = gate.counters.lock().unwrap();
         assert_eq!(c.stops.get("no_weights"), Some(&1), "one stop episode per reason run");
     }
+
+    #[test]
+    fn a_decision_running_longer_than_a_period_is_an_overrun() {
+        let cfg = RobotConfig::default();
+        let h = Health::new(false);
+        h.has_policy.store(true, Ordering::Release);
+        let now = 1_000_000_000;
+        h.last_scan.store(now - 1_000_000, Ordering::Release);
+        h.deciding_since.store(now - 40_000_000, Ordering::Release);
+        assert_eq!(h.timer_reason(now, &cfg), None, "40 ms into a 50 ms period");
+        h.deciding_since.store(now - 60_000_000, Ordering::Release);
+        assert_eq!(h.timer_reason(now, &cfg), Some(Stop::Overrun(60_000)));
+    }
 }
+
