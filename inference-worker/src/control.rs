@@ -291,17 +291,10 @@ impl Driver {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::controller::tests::{policy, scan};
     use crate::inputs::{Odom, Plan};
-    use crate::watchdog::CmdSink;
+    use crate::watchdog::tests::Record;
     use std::time::Duration;
-
-    type Sent = Mutex<Vec<(f32, Option<&'static str>)>>;
-    struct Record(Sent);
-    impl CmdSink for Arc<Record> {
-        fn send(&self, v: f32, _w: f32, stop: Option<(&Stop, &str)>, _version: u64) {
-            self.0.lock().unwrap().push((v, stop.map(|(s, _)| s.label())));
-        }
-    }
 
     fn driver() -> (Arc<Driver>, Arc<Record>) {
         driver_in(Mode::Native)
@@ -314,7 +307,7 @@ mod tests {
         let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Condvar::new() });
         let gate = Arc::new(Gate::new(Box::new(rec.clone()), Default::default(), cfg.clone()));
         let installer = Installer::new(None, navrl_proto::Trust::Anyone);
-        installer.install_now(crate::controller::tests::policy(1));
+        installer.install_now(policy(1));
         let lp = ControlLoop::new(cfg, mode, "base_link".into());
         (Driver::new(lp, shared, Arc::new(Health::new(false)), gate, installer), rec)
     }
@@ -324,15 +317,15 @@ mod tests {
         let at = Instant::now();
         d.health.mark(&d.health.last_scan, at);
         let mut inp = d.shared().lock();
-        let scan = Scan { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.05, range_max: 6.0, ranges: vec![3.0; 180], ..Default::default() };
-        inp.scan = Some((scan, at));
+        inp.scan = Some((scan(3.0), at));
         inp.scan_seq += 1;
         inp.odom = Some((Odom::default(), at));
         inp.native_goal = Some([5.0, 0.0]);
     }
 
-    fn sent(r: &Record) -> Vec<(f32, Option<&'static str>)> {
-        r.0.lock().unwrap().clone()
+    /// (v, the stop's label) of every command sent.
+    fn sent(r: &Record) -> Vec<(f32, Option<String>)> {
+        r.0.lock().unwrap().iter().map(|(v, _, stop)| (*v, stop.clone())).collect()
     }
 
     #[test]
@@ -387,6 +380,6 @@ mod tests {
             inp.plan_seq += 1;
         }
         d.kick();
-        assert_eq!(sent(&rec), vec![(0.0, Some("frame"))], "no map -> odom transform: a stop, not a command");
+        assert_eq!(sent(&rec), vec![(0.0, Some("frame".to_string()))], "no map -> odom transform: a stop, not a command");
     }
 }

@@ -205,7 +205,7 @@ pub(crate) mod tests {
     use super::*;
     use navrl_policy::{Arch, Ddpg};
 
-    fn scan(range: f32) -> Scan {
+    pub(crate) fn scan(range: f32) -> Scan {
         Scan { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.05, range_max: 6.0, ranges: vec![range; 180], ..Default::default() }
     }
 

@@ -196,10 +196,11 @@ pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    struct Record(Mutex<Vec<(f32, f32, Option<String>)>>);
+    /// Every command sent: (v, w, the stop's label).
+    pub(crate) struct Record(pub(crate) Mutex<Vec<(f32, f32, Option<String>)>>);
     impl CmdSink for Arc<Record> {
         fn send(&self, v: f32, w: f32, stop: Option<(&Stop, &str)>, _version: u64) {
             self.0.lock().unwrap().push((v, w, stop.map(|(s, _)| s.label().to_string())));
@@ -246,4 +247,3 @@ mod tests {
         assert_eq!(h.timer_reason(now, &cfg), Some(Stop::Overrun(60_000)));
     }
 }
-

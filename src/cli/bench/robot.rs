@@ -134,7 +134,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
     }
     let cpu0 = cpu_ticks();
-    let (timer_stop, timer) = reference_timer(&timer_cfg);
+    let (timer_stop, timer) = reference_timer(timer_cfg);
     let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench", &key);
     big.tensors[0].data.0[0] += 1.0;
     let big = encode(&big);
@@ -252,9 +252,9 @@ fn cpu_ticks() -> Option<(u64, u64)> {
 /// A thread that only sleeps on the watchdog's timer (`watchdog::Ticker`, the same
 /// tick) under the watchdog's scheduling, and measures how late it wakes: the
 /// machine's own lateness, next to which the watchdog's is read. Returns the maximum (ms).
-fn reference_timer(cfg: &navrl_inference::RobotConfig) -> (std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<f64>) {
+fn reference_timer(cfg: navrl_inference::RobotConfig) -> (std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<f64>) {
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let (s, cfg) = (stop.clone(), cfg.clone());
+    let s = stop.clone();
     let h = std::thread::spawn(move || {
         if cfg.realtime_priority > 0 {
             let _ = navrl_inference::sched::realtime(cfg.realtime_priority);
