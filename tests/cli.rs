@@ -29,7 +29,10 @@ fn benches_end_with_a_json_line() {
     let j = last_json(&run_ok(&["bench", "robot", "--seconds", "2", "--flat-seconds", "1", "--large-hidden", "256", "--json"]));
     assert!(j["loop_p50_us"].as_f64().unwrap() > 0.0 && j["flat_scans_per_s"].as_f64().unwrap() > 0.0 && j["watchdog_max_late_ms"].as_f64().is_some() && j["large_weights_refused"] == 2, "{j}");
     // The machine's share, measured beside it: the transport alone and a bare timer.
-    assert!(j["floor_p50_us"].as_f64().unwrap() > 0.0 && j["timer_max_late_ms"].as_f64().is_some(), "{j}");
+    assert!(j["floor_p50_us"].as_f64().unwrap() > 0.0 && j["floor_large_p50_us"].as_f64().unwrap() > 0.0 && j["timer_max_late_ms"].as_f64().is_some(), "{j}");
+    // Both 20 Hz phases ran, and the robot installed the first weights and the two
+    // deployed-size updates of the 2 seconds.
+    assert!(j["loop_large_p50_us"].as_f64().unwrap() > 0.0 && j["weights_installed"] == 3, "{j}");
     let j = last_json(&run_ok(&["bench", "replay", "--seconds", "1", "--json"]));
     assert!(j["ingest_transitions_per_s"].as_f64().unwrap() > 0.0 && j["sample_batches_per_s"].as_f64().unwrap() > 0.0 && j["sample_p99_ms"].as_f64().is_some());
 }

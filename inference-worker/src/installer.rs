@@ -1,8 +1,12 @@
 //! Installing new weights off the control loop.
 //!
-//! Payloads from the weights topic land in a one-slot mailbox (newest wins: a payload
-//! not yet looked at is replaced). The installer thread, at a lower scheduling
-//! priority, decodes, checks and builds the policy, then leaves it in a second slot;
+//! Payloads from the weights topic go to the installer thread as Zenoh delivered them,
+//! over a channel: the network's thread never waits on a lock that this thread, at
+//! the lowest scheduling priority, could hold while preempted. A large message is a
+//! chain of fragments, and flattening it (a copy of all of it) is the installer's job,
+//! not the receive thread's, which also carries the scans. The installer takes the
+//! newest payload queued (the others are freed unread), flattens, decodes, checks and
+//! builds the policy, then leaves it in a slot;
 //! the control loop takes it from there between two decisions, a pointer move.
 //! Superseded policies travel back to the installer to be freed, so the control loop
 //! never frees a large allocation either.
@@ -10,12 +14,13 @@
 use navrl_policy::{Arch, Bundle, Policy};
 use navrl_proto::{decode, Dims, Weights};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::mpsc::{channel, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
+use zenoh::bytes::ZBytes;
 
 #[derive(Default)]
 struct Slots {
-    incoming: Option<Vec<u8>>,
     ready: Option<Policy>,
     retired: Vec<Policy>,
 }
@@ -23,11 +28,13 @@ struct Slots {
 /// The mailbox between the network, the installer thread and the control loop.
 pub struct Installer {
     slots: Mutex<Slots>,
-    wake: Condvar,
+    incoming: Sender<ZBytes>,
+    /// Only the installer thread receives.
+    queue: Mutex<Receiver<ZBytes>>,
     /// Version of the newest policy built (the control loop may not have taken it yet).
     pub newest: AtomicU64,
     pub stop: AtomicBool,
-    /// Atomics, not the shared counters' mutex: this thread runs at nice +10 and,
+    /// Atomics, not the shared counters' mutex: this thread runs at the lowest priority and,
     /// preempted while holding that lock, would keep the watchdog waiting on it.
     pub refused: AtomicU64,
     pub installed: AtomicU64,
@@ -39,17 +46,18 @@ pub struct Installer {
 
 impl Installer {
     pub fn new(arch: Option<Arch>, trust: navrl_proto::Trust) -> Arc<Installer> {
-        Arc::new(Installer { slots: Mutex::default(), wake: Condvar::new(), newest: AtomicU64::new(0), stop: AtomicBool::new(false), refused: AtomicU64::new(0), installed: AtomicU64::new(0), arch, trust })
+        let (incoming, queue) = channel();
+        Arc::new(Installer { slots: Mutex::default(), incoming, queue: Mutex::new(queue), newest: AtomicU64::new(0), stop: AtomicBool::new(false), refused: AtomicU64::new(0), installed: AtomicU64::new(0), arch, trust })
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Slots> {
         self.slots.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// A weights payload from the network (any thread, never blocks for long).
-    pub fn offer(&self, bytes: Vec<u8>) {
-        self.lock().incoming = Some(bytes);
-        self.wake.notify_one();
+    /// A weights payload from the network (any thread; neither copies nor waits).
+    pub fn offer(&self, bytes: impl Into<ZBytes>) {
+        // Cannot fail: the receiving end lives in `self`.
+        let _ = self.incoming.send(bytes.into());
     }
 
     /// A policy loaded from a file at start.
@@ -106,20 +114,17 @@ impl Installer {
     /// The installer thread: runs until `stop`.
     pub fn run(self: Arc<Self>) {
         crate::sched::lower();
-        loop {
-            let (bytes, retired) = {
-                let mut s = self.lock();
-                while s.incoming.is_none() && s.retired.is_empty() && !self.stop.load(Ordering::Relaxed) {
-                    s = self.wake.wait_timeout(s, Duration::from_millis(100)).unwrap_or_else(|p| p.into_inner()).0;
-                }
-                (s.incoming.take(), std::mem::take(&mut s.retired))
+        let queue = self.queue.lock().unwrap_or_else(|p| p.into_inner());
+        while !self.stop.load(Ordering::Relaxed) {
+            let newest = match queue.recv_timeout(Duration::from_millis(100)) {
+                Ok(first) => Some(queue.try_iter().last().unwrap_or(first)),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => return,
             };
+            let retired = std::mem::take(&mut self.lock().retired);
             drop(retired);
-            if self.stop.load(Ordering::Relaxed) {
-                return;
-            }
-            if let Some(b) = bytes {
-                self.build(&b);
+            if let (Some(b), false) = (newest, self.stop.load(Ordering::Relaxed)) {
+                self.build(&b.to_bytes());
             }
         }
     }
@@ -156,5 +161,32 @@ mod tests {
         assert_eq!(inst.newest.load(Ordering::Acquire), 3, "a refused version keeps the current one");
         inst.build(&weights(6, false));
         assert_eq!(inst.take().unwrap().version, 6);
+    }
+
+    #[test]
+    fn offer_waits_on_nothing_the_installer_holds_and_the_newest_queued_wins() {
+        let inst = Installer::new(None, navrl_proto::Trust::Anyone);
+        {
+            // The installer thread preempted inside its lock: the network still delivers.
+            let _held = inst.lock();
+            inst.offer(weights(3, false));
+            inst.offer(weights(4, false));
+            inst.offer(b"garbage".to_vec());
+            inst.offer(weights(5, false));
+        }
+        let t = std::thread::spawn({
+            let inst = inst.clone();
+            move || inst.run()
+        });
+        let t0 = std::time::Instant::now();
+        while inst.newest.load(Ordering::Acquire) != 5 {
+            assert!(t0.elapsed() < Duration::from_secs(10), "version 5 never installed");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        inst.stop.store(true, Ordering::Relaxed);
+        t.join().unwrap();
+        assert_eq!(inst.take().unwrap().version, 5);
+        assert_eq!(inst.installed.load(Ordering::Relaxed), 1, "the payloads behind the newest are not built");
+        assert_eq!(inst.refused.load(Ordering::Relaxed), 0, "nor decoded");
     }
 }

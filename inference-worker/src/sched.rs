@@ -39,12 +39,16 @@ pub fn realtime_or_warn(what: &str, priority: u8) {
     }
 }
 
-/// This thread yields to every other (nice +10, this thread only).
+/// This thread runs only on a core nothing else wants: `SCHED_IDLE`, which any other
+/// thread preempts at once on waking (nice +19 where the kernel refuses it).
 pub fn lower() {
     #[cfg(target_os = "linux")]
-    // SAFETY: setpriority on this thread's own id; failure leaves the priority as is.
+    // SAFETY: scheduling calls on this thread's own id; failure leaves it as it was.
     unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 10);
+        let p = libc::sched_param { sched_priority: 0 };
+        if libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_IDLE, &p) != 0 {
+            let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+            let _ = libc::setpriority(libc::PRIO_PROCESS, tid, 19);
+        }
     }
 }

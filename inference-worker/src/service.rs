@@ -115,12 +115,12 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
         }
         None => {
             let inst = installer.clone();
-            let sub = navrl.declare_subscriber(opts.keys.weights()).callback(move |s| inst.offer(s.payload().to_bytes().into_owned())).await.map_err(z)?;
+            let sub = navrl.declare_subscriber(opts.keys.weights()).callback(move |s| inst.offer(s.payload().clone())).await.map_err(z)?;
             keep.push(Box::new(sub));
             let inst = installer.clone();
             navrl.get(opts.keys.weights()).timeout(Duration::from_secs(3)).callback(move |r| {
                 if let Ok(s) = r.result() {
-                    inst.offer(s.payload().to_bytes().into_owned());
+                    inst.offer(s.payload().clone());
                 }
             }).await.map_err(z)?;
         }

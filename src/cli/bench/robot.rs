@@ -3,12 +3,16 @@
 //!
 //! The robot runs in this process (the same service `navrl robot` runs, its own
 //! sessions, a client of this benchmark's router, where rmw_zenohd would be), on
-//! weights from the weights topic. Three phases:
-//! - 20 Hz: a scan (with odometry and TF) every period; meanwhile a large weights
+//! weights from the weights topic. The phases:
+//! - 20 Hz (`loop_*`): a scan (with odometry and TF) every period, and every second
+//!   a new version of the weights at the deployed size, which the robot installs;
+//! - 20 Hz under large weights (`loop_large_*`): the same, but instead a large weights
 //!   message (H = 2048 by default, about 17 MB, its checksum broken so the robot keeps
 //!   its policy after decoding and hashing all of it) arrives twice;
 //! - flat out: the next scan as soon as the command for the last one arrives;
-//! - the transport's floor: the same sessions with no navrl in between.
+//! - the transport's floor (`floor_*`): the same sessions with no navrl in between, a
+//!   scan-sized sample echoed at 20 Hz; and again (`floor_large_*`) while the same two
+//!   large messages go to the robot's other session, to a subscriber that drops them.
 //!
 //! `watchdog_max_late_ms` is how late the robot's watchdog timer ever woke over the
 //! run, large messages included; `timer_max_late_ms` is the same for a bare thread
@@ -100,7 +104,8 @@ pub async fn run(b: RobotBench) -> Result<()> {
         .await
         .map_err(z)?;
     let arch = Arch::default();
-    let small = encode(&weights(&Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..Default::default() }, 1).export_policy(1), "bench", &key));
+    let deployed = Ddpg::<f32>::new(arch.clone(), DdpgConfig { deploy_target: false, ..Default::default() }, 1);
+    let small = encode(&weights(&deployed.export_policy(1), "bench", &key));
     let n = 180;
     let scan = |stamp: u64| LaserScan { header: Header { stamp: Time::from_nanos(stamp), frame_id: "base_link".into() }, angle_min: -std::f32::consts::PI, angle_max: std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.05, range_max: 6.0, ranges: (0..n).map(|i| 2.0 + (i % 11) as f32 * 0.3).collect(), ..Default::default() };
     let odom = |stamp: u64| {
@@ -141,23 +146,32 @@ pub async fn run(b: RobotBench) -> Result<()> {
     let big_len = big.len();
     let period = Duration::from_millis(50);
     let steps = (b.seconds / 0.05) as usize;
-    let mut at20 = vec![];
-    let mut next = Instant::now();
-    let mut missed = 0;
-    for k in 0..steps {
-        if k == steps / 3 || k == 2 * steps / 3 {
-            let (r, key, payload) = (router.clone(), keys.weights(), big.clone());
-            tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+    // Weights of the deployed size, a new version every second, as a learner sends them.
+    let updates: Vec<Vec<u8>> = (0..steps.div_ceil(20) as u64).map(|i| encode(&weights(&deployed.export_policy(2 + i), "bench", &key))).collect();
+    // Two 20 Hz phases: [0] with those updates, [1] with the two large messages.
+    let (mut at20, mut missed) = ([vec![], vec![]], [0, 0]);
+    for phase in 0..2 {
+        let mut next = Instant::now();
+        for k in 0..steps {
+            let payload = match phase {
+                0 if k % 20 == 10 => Some(updates[k / 20].clone()),
+                1 if k == steps / 3 || k == 2 * steps / 3 => Some(big.clone()),
+                _ => None,
+            };
+            if let Some(payload) = payload {
+                let (r, key) = (router.clone(), keys.weights());
+                tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+            }
+            if k % 20 == 0 {
+                plan_p.put(&plan)?;
+            }
+            match sample!() {
+                Some((us, _)) => at20[phase].push(us),
+                None => missed[phase] += 1,
+            }
+            next += period;
+            tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
         }
-        if k % 20 == 0 {
-            plan_p.put(&plan)?;
-        }
-        match sample!() {
-            Some((us, _)) => at20.push(us),
-            None => missed += 1,
-        }
-        next += period;
-        tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
     }
     let mut flat = vec![];
     let t1 = Instant::now();
@@ -167,7 +181,10 @@ pub async fn run(b: RobotBench) -> Result<()> {
         }
     }
     let flat_rate = flat.len() as f64 / t1.elapsed().as_secs_f64();
-    let floor = transport_floor(&router, &robot_ros, steps, zenoh::bytes::ZBytes::from(navrl_ros2::encode(&scan(wall_ns())))).await?;
+    let now = wall_ns();
+    let inputs = [navrl_ros2::encode(&TfMessage { transforms: vec![] }), navrl_ros2::encode(&odom(now)), navrl_ros2::encode(&scan(now))].map(zenoh::bytes::ZBytes::from);
+    let floor = transport_floor(&router, &robot_ros, None, steps, inputs.clone()).await?;
+    let floor_large = transport_floor(&router, &robot_ros, Some((&robot_navrl, big.clone())), steps, inputs).await?;
     timer_stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let timer_late_ms = timer.join().map_err(|_| anyhow::anyhow!("the reference timer panicked"))?;
     let steal = cpu0.zip(cpu_ticks()).map(|((s0, t0), (s1, t1))| 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64);
@@ -176,14 +193,19 @@ pub async fn run(b: RobotBench) -> Result<()> {
     for s in [robot_ros, robot_navrl, router] {
         crate::cli::common::close_session(s).await;
     }
+    let [at20, at20_large] = at20;
     let (p50, p99, max) = quantiles(at20);
+    let (l50, l99, lmax) = quantiles(at20_large);
     let (f50, f99, fmax) = quantiles(flat);
     let (z50, z99, _) = quantiles(floor);
+    let (zl50, zl99, zlmax) = quantiles(floor_large);
     let st = &summary.stats;
     if !b.json {
-        println!("20 Hz ({} scans, {missed} without a command): scan published to command received p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us", steps);
+        println!("20 Hz, weights of the deployed size every second ({steps} scans, {} without a command): scan published to command received p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us", missed[0]);
+        println!("20 Hz, two {} MB weights messages meanwhile ({steps} scans, {} without a command): p50 {l50:.0} us, p99 {l99:.0} us, max {lmax:.0} us", big_len >> 20, missed[1]);
         println!("flat out: {flat_rate:.0} scans/s, p50 {f50:.0} us, p99 {f99:.0} us, max {fmax:.0} us");
         println!("the transport alone (a scan echoed in a callback of the robot's ROS session, same router, 20 Hz): p50 {z50:.0} us, p99 {z99:.0} us");
+        println!("the transport alone while the same two large messages go to the robot's other session: p50 {zl50:.0} us, p99 {zl99:.0} us, max {zlmax:.0} us");
         if let Some(x) = steal {
             println!("CPU time the hypervisor took from this machine meanwhile (steal): {x:.2} %");
         }
@@ -192,17 +214,25 @@ pub async fn run(b: RobotBench) -> Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed, "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "floor_p50_us": z50.round(), "floor_p99_us": z99.round(), "steal_pct": steal.map(|x| (x * 100.0).round() / 100.0), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "timer_max_late_ms": (timer_late_ms * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused})
+        serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed[0], "loop_large_p50_us": l50.round(), "loop_large_p99_us": l99.round(), "loop_large_max_us": lmax.round(), "missed_large": missed[1], "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "floor_p50_us": z50.round(), "floor_p99_us": z99.round(), "floor_large_p50_us": zl50.round(), "floor_large_p99_us": zl99.round(), "floor_large_max_us": zlmax.round(), "steal_pct": steal.map(|x| (x * 100.0).round() / 100.0), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "timer_max_late_ms": (timer_late_ms * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused, "weights_installed": summary.weights_installed})
     );
     Ok(())
 }
 
-/// What Zenoh alone costs on this path: the router puts a scan-sized sample, a
-/// callback on the robot's ROS session answers with a command-sized one, the router's
+/// What Zenoh alone costs on this path: the router puts what a sample of the robot
+/// phases puts (TF, odometry and a scan, `inputs`, in that order), a callback on the
+/// robot's ROS session answers the scan with a command-sized sample, the router's
 /// subscriber takes it; at 20 Hz, as the robot's scans come. `navrl robot`'s loop is
-/// this plus its decision and its thread hand-off.
-async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, samples: usize, payload: zenoh::bytes::ZBytes) -> Result<Vec<f64>> {
+/// this plus its decision. With `large`, the 20 Hz phase's two large messages go to
+/// the given session (the robot's navrl one) at the same points, to a subscriber that
+/// drops them: what their transfer alone costs the loop on this machine.
+async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, large: Option<(&zenoh::Session, Vec<u8>)>, samples: usize, inputs: [zenoh::bytes::ZBytes; 3]) -> Result<Vec<f64>> {
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
+    let large_key = "navrl/bench/floor/large";
+    let (_large_sub, large) = match large {
+        Some((s, bytes)) => (Some(s.declare_subscriber(large_key).callback(|_| {}).await.map_err(z)?), Some(bytes)),
+        None => (None, None),
+    };
     let echo = robot.declare_publisher("navrl/bench/floor/out").await.map_err(z)?;
     let _in = robot
         .declare_subscriber("navrl/bench/floor/in")
@@ -217,6 +247,12 @@ async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, sample
         let _ = tx.send(Instant::now());
     }).await.map_err(z)?;
     let p = router.declare_publisher("navrl/bench/floor/in").await.map_err(z)?;
+    let [tf, odom, payload] = inputs;
+    let (mut before, mut _drops) = (vec![], vec![]);
+    for (key, bytes) in [("navrl/bench/floor/tf", tf), ("navrl/bench/floor/odom", odom)] {
+        _drops.push(robot.declare_subscriber(key).callback(|_| {}).await.map_err(z)?);
+        before.push((router.declare_publisher(key).await.map_err(z)?, bytes));
+    }
     // Until the declarations have met, a put reaches nobody.
     let t0 = Instant::now();
     loop {
@@ -227,8 +263,15 @@ async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, sample
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(10), "the transport floor's echo never answered");
     }
     let (period, mut next, mut out) = (Duration::from_millis(50), Instant::now(), vec![]);
-    for _ in 0..samples {
+    for k in 0..samples {
+        if let (Some(bytes), true) = (&large, k == samples / 3 || k == 2 * samples / 3) {
+            let (r, payload) = (router.clone(), bytes.clone());
+            tokio::spawn(async move { r.put(large_key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+        }
         while back.try_recv().is_ok() {}
+        for (q, bytes) in &before {
+            q.put(bytes.clone()).await.map_err(z)?;
+        }
         let t = Instant::now();
         p.put(payload.clone()).await.map_err(z)?;
         if let Ok(Some(at)) = tokio::time::timeout(Duration::from_millis(500), back.recv()).await {
