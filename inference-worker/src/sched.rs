@@ -39,8 +39,10 @@ pub fn realtime_or_warn(what: &str, priority: u8) {
     }
 }
 
-/// This thread runs only on a core nothing else wants: `SCHED_IDLE`, which any other
-/// thread preempts at once on waking (nice +19 where the kernel refuses it).
+/// This thread runs on what the other threads leave: `SCHED_IDLE`, which any other
+/// thread preempts on waking (nice +19 where the kernel refuses it). It is not starved:
+/// on cores kept busy it still gets a small share (weight 3 against nice 0's 1,024), so
+/// weights install on a saturated computer too, only later.
 pub fn lower() {
     #[cfg(target_os = "linux")]
     // SAFETY: scheduling calls on this thread's own id; failure leaves it as it was.

@@ -150,11 +150,29 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // The one promising safety row, on more seeds (its first three are the safety
         // preset's): copy docs/results-safety's full and warmup-20k runs to extend them.
         "warmup" => vec![full(), warmup_20k()],
+        // Against the plateau near 90 %: twice the width (issue 13's "a bigger network").
+        // Copy docs/results-warmup10's full runs to pair with them at 10 minutes.
+        "capacity" => vec![full(), Row { name: "hidden-256", what: "twice the hidden width (arch.hidden = 256, 128 by default): half the updates per second", apply: Some(|c| c.arch.hidden = 256), paper: Paper::default(), table: "d" }],
+        // Against the collisions: exploration noise at TD3's published scale, so that
+        // the data near units comes from actions close to the deterministic policy's.
+        "noise" => vec![
+            full(),
+            Row {
+                name: "noise-0.1",
+                what: "Gaussian exploration noise of sigma 0.1, TD3's published value (rollout.noise.sigma_start and sigma_end, 0.3 by default)",
+                apply: Some(|c| {
+                    c.rollout.noise.sigma_start = 0.1;
+                    c.rollout.noise.sigma_end = 0.1;
+                }),
+                paper: Paper::default(),
+                table: "d",
+            },
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
-        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, default, tiny)"),
+        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, capacity, noise, default, tiny)"),
     })
 }
 
@@ -170,7 +188,7 @@ mod tests {
     #[test]
     fn every_row_is_a_valid_config_differing_from_full() {
         let full = NavrlConfig::default();
-        for r in ["paper", "robot", "safety", "warmup"].iter().flat_map(|p| rows(p).unwrap()) {
+        for r in ["paper", "robot", "safety", "warmup", "capacity", "noise"].iter().flat_map(|p| rows(p).unwrap()) {
             let Some(apply) = r.apply else { continue };
             let mut c = NavrlConfig::default();
             apply(&mut c);
