@@ -79,94 +79,58 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 paper: paper(94.1, 26.1, 0.044, 0.29),
                 table: "6",
             },
-            Row { name: "state-paper", what: "eq. 1's state: no lidar sector minima (arch.obs.sectors = 0)", apply: Some(|c| c.arch.obs.sectors = 0), paper: Paper::default(), table: "d" },
-            Row { name: "goal-target", what: "the goal features describe the final target, not the carrot (arch.obs.goal = target)", apply: Some(|c| c.arch.obs.goal = GoalInput::Target), paper: Paper::default(), table: "d" },
-            Row { name: "joint-encoder", what: "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", apply: Some(|c| c.ddpg.actor_trains_encoder = true), paper: Paper::default(), table: "d" },
-            Row {
-                name: "single-critic",
-                what: "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)",
-                apply: Some(|c| {
-                    c.ddpg.twin_critic = false;
-                    c.ddpg.target_noise = 0.0;
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
+            departure("state-paper", "eq. 1's state: no lidar sector minima (arch.obs.sectors = 0)", |c| c.arch.obs.sectors = 0),
+            departure("goal-target", "the goal features describe the final target, not the carrot (arch.obs.goal = target)", |c| c.arch.obs.goal = GoalInput::Target),
+            departure("joint-encoder", "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", |c| c.ddpg.actor_trains_encoder = true),
+            departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
+                c.ddpg.twin_critic = false;
+                c.ddpg.target_noise = 0.0;
+            }),
         ],
         // The sim-to-robot gap: training at one control rate, driving at another.
         "robot" => vec![
             full(),
-            Row { name: "rate-dr", what: "training episodes at a control period drawn from [0.05, 0.1] s (rollout.randomise.control_period)", apply: Some(|c| c.rollout.randomise.control_period = Some([0.05, 0.1])), paper: Paper::default(), table: "d" },
-            Row {
-                name: "robot-dr",
-                what: "rate-dr, and the speed limit drawn from [0.7, 1.0] m/s (rollout.randomise.v_max)",
-                apply: Some(|c| {
-                    c.rollout.randomise.control_period = Some([0.05, 0.1]);
-                    c.rollout.randomise.v_max = Some([0.7, 1.0]);
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
-            Row { name: "carrot-scan", what: "the carrot stepped back for every return of the scan, units too, as navrl robot --ros takes it without a map (arch.obs.goal = scan_carrot)", apply: Some(|c| c.arch.obs.goal = GoalInput::ScanCarrot), paper: Paper::default(), table: "d" },
-            Row {
-                name: "robot-settings",
-                what: "every training episode at `navrl robot`'s settings: 20 Hz, 0.8 m/s, no reverse (rollout.randomise control_period, v_max and v_min fixed)",
-                apply: Some(|c| {
-                    c.rollout.randomise.control_period = Some([0.05, 0.05]);
-                    c.rollout.randomise.v_max = Some([0.8, 0.8]);
-                    c.rollout.randomise.v_min = Some([0.0, 0.0]);
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
+            departure("rate-dr", "training episodes at a control period drawn from [0.05, 0.1] s (rollout.randomise.control_period)", |c| c.rollout.randomise.control_period = Some([0.05, 0.1])),
+            departure("robot-dr", "rate-dr, and the speed limit drawn from [0.7, 1.0] m/s (rollout.randomise.v_max)", |c| {
+                c.rollout.randomise.control_period = Some([0.05, 0.1]);
+                c.rollout.randomise.v_max = Some([0.7, 1.0]);
+            }),
+            departure("carrot-scan", "the carrot stepped back for every return of the scan, units too, as navrl robot --ros takes it without a map (arch.obs.goal = scan_carrot)", |c| c.arch.obs.goal = GoalInput::ScanCarrot),
+            departure("robot-settings", "every training episode at `navrl robot`'s settings: 20 Hz, 0.8 m/s, no reverse (rollout.randomise control_period, v_max and v_min fixed)", |c| {
+                c.rollout.randomise.control_period = Some([0.05, 0.05]);
+                c.rollout.randomise.v_max = Some([0.8, 0.8]);
+                c.rollout.randomise.v_min = Some([0.0, 0.0]);
+            }),
         ],
         // Against the two failures of `full`: collisions with units (the reward's safety
         // terms) and seeds whose policy never leaves its start (a longer warm-up).
         "safety" => vec![
             full(),
             warmup_20k(),
-            Row {
-                name: "scan-warmup",
-                what: "the two that lowered collisions, together: the scan's carrot (arch.obs.goal = scan_carrot, robot preset) and 20,000 random steps per worker first",
-                apply: Some(|c| {
-                    c.arch.obs.goal = GoalInput::ScanCarrot;
-                    c.rollout.warmup_steps = 20_000;
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
-            Row { name: "collision-40", what: "twice the collision penalty (env.reward.collision = -40)", apply: Some(|c| c.env.reward.collision = -40.0), paper: Paper::default(), table: "d" },
-            Row {
-                name: "clearance-wide",
-                what: "the clearance penalty from 0.8 m instead of 0.4 m, weight 0.5 instead of 0.3 (env.reward.clearance_margin, clearance)",
-                apply: Some(|c| {
-                    c.env.reward.clearance_margin = 0.8;
-                    c.env.reward.clearance = 0.5;
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
+            departure("scan-warmup", "the two that lowered collisions, together: the scan's carrot (arch.obs.goal = scan_carrot, robot preset) and 20,000 random steps per worker first", |c| {
+                c.arch.obs.goal = GoalInput::ScanCarrot;
+                c.rollout.warmup_steps = 20_000;
+            }),
+            departure("collision-40", "twice the collision penalty (env.reward.collision = -40)", |c| c.env.reward.collision = -40.0),
+            departure("clearance-wide", "the clearance penalty from 0.8 m instead of 0.4 m, weight 0.5 instead of 0.3 (env.reward.clearance_margin, clearance)", |c| {
+                c.env.reward.clearance_margin = 0.8;
+                c.env.reward.clearance = 0.5;
+            }),
         ],
         // The one promising safety row, on more seeds (its first three are the safety
         // preset's): copy docs/results-safety's full and warmup-20k runs to extend them.
         "warmup" => vec![full(), warmup_20k()],
         // Against the plateau near 90 %: twice the width (issue 13's "a bigger network").
         // Copy docs/results-warmup10's full runs to pair with them at 10 minutes.
-        "capacity" => vec![full(), Row { name: "hidden-256", what: "twice the hidden width (arch.hidden = 256, 128 by default): half the updates per second", apply: Some(|c| c.arch.hidden = 256), paper: Paper::default(), table: "d" }],
+        "capacity" => vec![full(), departure("hidden-256", "twice the hidden width (arch.hidden = 256, 128 by default): half the updates per second", |c| c.arch.hidden = 256)],
         // Against the collisions: exploration noise at TD3's published scale, so that
         // the data near units comes from actions close to the deterministic policy's.
         "noise" => vec![
             full(),
-            Row {
-                name: "noise-0.1",
-                what: "Gaussian exploration noise of sigma 0.1, TD3's published value (rollout.noise.sigma_start and sigma_end, 0.3 by default)",
-                apply: Some(|c| {
-                    c.rollout.noise.sigma_start = 0.1;
-                    c.rollout.noise.sigma_end = 0.1;
-                }),
-                paper: Paper::default(),
-                table: "d",
-            },
+            departure("noise-0.1", "Gaussian exploration noise of sigma 0.1, TD3's published value (rollout.noise.sigma_start and sigma_end, 0.3 by default)", |c| {
+                c.rollout.noise.sigma_start = 0.1;
+                c.rollout.noise.sigma_end = 0.1;
+            }),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
@@ -176,9 +140,14 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     })
 }
 
+/// A row of navrl's departures (table "d"), where the paper gives no figure.
+fn departure(name: &'static str, what: &'static str, apply: fn(&mut NavrlConfig)) -> Row {
+    Row { name, what, apply: Some(apply), paper: Paper::default(), table: "d" }
+}
+
 /// A ten times longer warm-up: the safety preset's one promising row.
 fn warmup_20k() -> Row {
-    Row { name: "warmup-20k", what: "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", apply: Some(|c| c.rollout.warmup_steps = 20_000), paper: Paper::default(), table: "d" }
+    departure("warmup-20k", "20,000 uniform random steps per worker before acting (rollout.warmup_steps, 2,000 by default)", |c| c.rollout.warmup_steps = 20_000)
 }
 
 #[cfg(test)]
