@@ -10,8 +10,8 @@
 //!   message (H = 2048 by default, about 17 MB, its checksum broken so the robot keeps
 //!   its policy after decoding and hashing all of it) arrives twice;
 //! - flat out: the next scan as soon as the command for the last one arrives;
-//! - the transport's floor (`floor_*`): the same sessions with no navrl in between, a
-//!   scan-sized sample echoed at 20 Hz; and again (`floor_large_*`) while the same two
+//! - the transport's floor (`floor_*`): the same sessions with no navrl in between,
+//!   TF, odometry and a scan put at 20 Hz and the scan echoed; and again (`floor_large_*`) while the same two
 //!   large messages go to the robot's other session, to a subscriber that drops them.
 //!
 //! `watchdog_max_late_ms` is how late the robot's watchdog timer ever woke over the
@@ -155,12 +155,11 @@ pub async fn run(b: RobotBench) -> Result<()> {
         for k in 0..steps {
             let payload = match phase {
                 0 if k % 20 == 10 => Some(updates[k / 20].clone()),
-                1 if k == steps / 3 || k == 2 * steps / 3 => Some(big.clone()),
+                1 if large_at(k, steps) => Some(big.clone()),
                 _ => None,
             };
             if let Some(payload) = payload {
-                let (r, key) = (router.clone(), keys.weights());
-                tokio::spawn(async move { r.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+                spawn_put(&router, keys.weights(), payload);
             }
             if k % 20 == 0 {
                 plan_p.put(&plan)?;
@@ -204,7 +203,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         println!("20 Hz, weights of the deployed size every second ({steps} scans, {} without a command): scan published to command received p50 {p50:.0} us, p99 {p99:.0} us, max {max:.0} us", missed[0]);
         println!("20 Hz, two {} MB weights messages meanwhile ({steps} scans, {} without a command): p50 {l50:.0} us, p99 {l99:.0} us, max {lmax:.0} us", big_len >> 20, missed[1]);
         println!("flat out: {flat_rate:.0} scans/s, p50 {f50:.0} us, p99 {f99:.0} us, max {fmax:.0} us");
-        println!("the transport alone (a scan echoed in a callback of the robot's ROS session, same router, 20 Hz): p50 {z50:.0} us, p99 {z99:.0} us");
+        println!("the transport alone (TF, odometry and a scan put, the scan echoed in a callback of the robot's ROS session, same router, 20 Hz): p50 {z50:.0} us, p99 {z99:.0} us");
         println!("the transport alone while the same two large messages go to the robot's other session: p50 {zl50:.0} us, p99 {zl99:.0} us, max {zlmax:.0} us");
         if let Some(x) = steal {
             println!("CPU time the hypervisor took from this machine meanwhile (steal): {x:.2} %");
@@ -217,6 +216,18 @@ pub async fn run(b: RobotBench) -> Result<()> {
         serde_json::json!({"bench": "robot", "transport": "ros2", "loop_p50_us": p50.round(), "loop_p99_us": p99.round(), "loop_max_us": max.round(), "missed": missed[0], "loop_large_p50_us": l50.round(), "loop_large_p99_us": l99.round(), "loop_large_max_us": lmax.round(), "missed_large": missed[1], "flat_p50_us": f50.round(), "flat_p99_us": f99.round(), "flat_scans_per_s": flat_rate.round(), "floor_p50_us": z50.round(), "floor_p99_us": z99.round(), "floor_large_p50_us": zl50.round(), "floor_large_p99_us": zl99.round(), "floor_large_max_us": zlmax.round(), "steal_pct": steal.map(|x| (x * 100.0).round() / 100.0), "decide_p50_us": (st.decide_p50_us as f64 * 10.0).round() / 10.0, "decide_p99_us": (st.decide_p99_us as f64 * 10.0).round() / 10.0, "watchdog_max_late_ms": (st.watchdog_max_late_ms as f64 * 100.0).round() / 100.0, "timer_max_late_ms": (timer_late_ms * 100.0).round() / 100.0, "large_weights_bytes": big_len, "large_weights_refused": st.weights_refused, "weights_installed": summary.weights_installed})
     );
     Ok(())
+}
+
+/// Whether scan `k` of a 20 Hz phase of `steps` is where a large message is put (twice).
+fn large_at(k: usize, steps: usize) -> bool {
+    k == steps / 3 || k == 2 * steps / 3
+}
+
+/// Puts a weights-sized payload without holding up the scans' timing (blocking
+/// congestion control: none of it is dropped).
+fn spawn_put(session: &zenoh::Session, key: String, payload: Vec<u8>) {
+    let s = session.clone();
+    tokio::spawn(async move { s.put(key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
 }
 
 /// What Zenoh alone costs on this path: the router puts what a sample of the robot
@@ -264,9 +275,8 @@ async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, large:
     }
     let (period, mut next, mut out) = (Duration::from_millis(50), Instant::now(), vec![]);
     for k in 0..samples {
-        if let (Some(bytes), true) = (&large, k == samples / 3 || k == 2 * samples / 3) {
-            let (r, payload) = (router.clone(), bytes.clone());
-            tokio::spawn(async move { r.put(large_key, payload).congestion_control(zenoh::qos::CongestionControl::Block).await });
+        if let (Some(bytes), true) = (&large, large_at(k, samples)) {
+            spawn_put(router, large_key.to_string(), bytes.clone());
         }
         while back.try_recv().is_ok() {}
         for (q, bytes) in &before {
