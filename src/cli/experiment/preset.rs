@@ -132,11 +132,15 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 c.rollout.noise.sigma_end = 0.1;
             }),
         ],
+        // Against the collisions: at 10,000-13,000 environment steps/s the paper's
+        // 100,000-item table holds the last 8-10 seconds, so a rare contact leaves it
+        // before it is replayed much. Ten times the table (DDPG's published size).
+        "replay" => vec![full(), departure("replay-1m", "a table of 1,000,000 transitions, ten times the paper's 100,000 (replay.capacity)", |c| c.replay.capacity = 1_000_000)],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
-        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, capacity, noise, default, tiny)"),
+        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, capacity, noise, replay, default, tiny)"),
     })
 }
 
@@ -157,7 +161,7 @@ mod tests {
     #[test]
     fn every_row_is_a_valid_config_differing_from_full() {
         let full = NavrlConfig::default();
-        for r in ["paper", "robot", "safety", "warmup", "capacity", "noise"].iter().flat_map(|p| rows(p).unwrap()) {
+        for r in ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay"].iter().flat_map(|p| rows(p).unwrap()) {
             let Some(apply) = r.apply else { continue };
             let mut c = NavrlConfig::default();
             apply(&mut c);
