@@ -11,8 +11,9 @@
 //!   its policy after decoding and hashing all of it) arrives twice;
 //! - flat out: the next scan as soon as the command for the last one arrives;
 //! - the transport's floor (`floor_*`): the same sessions with no navrl in between,
-//!   TF, odometry and a scan put at 20 Hz and the scan echoed; and again (`floor_large_*`) while the same two
-//!   large messages go to the robot's other session, to a subscriber that drops them.
+//!   TF, odometry and a scan put at 20 Hz and the scan echoed; and again
+//!   (`floor_large_*`) while the same two large messages go to the robot's other
+//!   session, to a subscriber that drops them.
 //!
 //! `watchdog_max_late_ms` is how late the robot's watchdog timer ever woke over the
 //! run, large messages included; `timer_max_late_ms` is the same for a bare thread

@@ -60,6 +60,9 @@ pub fn ddpg() -> Row {
     }
 }
 
+/// Every preset `rows` knows, for its error message and its test.
+const PRESETS: [&str; 9] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "default", "tiny"];
+
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
         "paper" => vec![
@@ -121,7 +124,8 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // preset's): copy docs/results-safety's full and warmup-20k runs to extend them.
         "warmup" => vec![full(), warmup_20k()],
         // Against the plateau near 90 %: twice the width (issue 13's "a bigger network").
-        // Copy docs/results-warmup10's full runs to pair with them at 10 minutes.
+        // docs/results-warmup10's full runs were copied in to pair with it at 10 minutes:
+        // sound only for runs of the same machine (env_steps in runs.csv agree).
         "capacity" => vec![full(), departure("hidden-256", "twice the hidden width (arch.hidden = 256, 128 by default): half the updates per second", |c| c.arch.hidden = 256)],
         // Against the collisions: exploration noise at TD3's published scale, so that
         // the data near units comes from actions close to the deterministic policy's.
@@ -140,7 +144,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
-        other => anyhow::bail!("unknown preset `{other}` (paper, robot, safety, warmup, capacity, noise, replay, default, tiny)"),
+        other => anyhow::bail!("unknown preset `{other}` ({})", PRESETS.join(", ")),
     })
 }
 
@@ -161,7 +165,7 @@ mod tests {
     #[test]
     fn every_row_is_a_valid_config_differing_from_full() {
         let full = NavrlConfig::default();
-        for r in ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay"].iter().flat_map(|p| rows(p).unwrap()) {
+        for r in PRESETS.iter().flat_map(|p| rows(p).unwrap()) {
             let Some(apply) = r.apply else { continue };
             let mut c = NavrlConfig::default();
             apply(&mut c);
