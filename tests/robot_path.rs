@@ -1,10 +1,11 @@
 //! The whole robot path, the real binaries, nothing mocked. Over ROS 2: `navrl sim
 //! robot --ros` (the simulator as a robot, and its Zenoh router, where rmw_zenohd
-//! would be), `navrl robot --ros` driving it with the shipped policy, and an
-//! independent ROS 2 node (tests/ros/ros_node.py: eclipse-zenoh and rosbags, written
-//! from rmw_zenoh's design document) watching the graph. The policy must drive the
-//! simple world to its goals; the node must see `/cmd_vel` at 20 Hz with valid
-//! attachments and increasing sequence numbers, and parse every liveliness token.
+//! would be), `navrl robot --ros` driving it with the shipped robot policy (trained on
+//! the scan's carrot, as the robot takes it), and an independent ROS 2 node
+//! (tests/ros/ros_node.py: eclipse-zenoh and rosbags, written from rmw_zenoh's design
+//! document) watching the graph. The policy must drive the simple world to its goals;
+//! the node must see `/cmd_vel` at 20 Hz with valid attachments and increasing sequence
+//! numbers, and parse every liveliness token.
 
 mod util;
 
@@ -22,7 +23,7 @@ fn a_policy_drives_a_ros2_robot_over_rmw_zenohs_wire() {
     let mut sim = Proc::start(sim);
     std::thread::sleep(Duration::from_millis(500));
     let mut robot = navrl();
-    robot.args(["robot", "--ros", "--seconds", "180", "--ros-connect", &ep]).arg("--weights").arg(root.join("deploy/policies/navrl-full.safetensors"));
+    robot.args(["robot", "--ros", "--seconds", "180", "--ros-connect", &ep]).arg("--weights").arg(root.join("deploy/policies/navrl-robot.safetensors"));
     let mut robot = Proc::start(robot);
     // The ROS node watches for 10 s while the robot drives its first leg.
     let out = std::process::Command::new(&py).arg(root.join("tests/ros/ros_node.py")).arg(&ep).arg("10").output().unwrap();
@@ -65,20 +66,31 @@ fn a_policy_drives_a_ros2_robot_over_rmw_zenohs_wire() {
 }
 
 /// The same path over navrl's own sensor and command keys (pose, velocity and the
-/// simulator's carrot in each frame).
+/// simulator's carrot in each frame), with the shipped policy of the map's carrot.
 #[test]
 fn a_policy_drives_the_robot_over_navrls_keys() {
+    drive_over_navrls_keys("navrl-full.safetensors", &[]);
+}
+
+/// The policy trained on the scan's carrot, with `navrl sim robot --scan-carrot`
+/// sending that carrot in each frame.
+#[test]
+fn a_scan_carrot_policy_drives_the_robot_over_navrls_keys_with_the_scans_carrot() {
+    drive_over_navrls_keys("navrl-robot.safetensors", &["--scan-carrot"]);
+}
+
+fn drive_over_navrls_keys(policy: &str, sim_args: &[&str]) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let ep = format!("tcp/127.0.0.1:{}", free_port());
     let mut sim = navrl();
-    sim.args(["sim", "robot", "--rounds", "1", "--wait-s", "60", "--run", "native", "--id", "r7", "--listen", &ep]).arg("--world").arg(root.join("worlds/robot-test.yaml"));
+    sim.args(["sim", "robot", "--rounds", "1", "--wait-s", "60", "--run", "native", "--id", "r7", "--listen", &ep]).args(sim_args).arg("--world").arg(root.join("worlds/robot-test.yaml"));
     let mut sim = Proc::start(sim);
     let mut robot = navrl();
-    robot.args(["robot", "--seconds", "180", "--run", "native", "--id", "r7", "--connect", &ep]).arg("--weights").arg(root.join("deploy/policies/navrl-full.safetensors"));
+    robot.args(["robot", "--seconds", "180", "--run", "native", "--id", "r7", "--connect", &ep]).arg("--weights").arg(root.join("deploy/policies").join(policy));
     let mut robot = Proc::start(robot);
     assert!(sim.finish(Duration::from_secs(120)).success(), "navrl sim robot failed");
     let last: serde_json::Value = serde_json::from_str(sim.seen.last().unwrap()).unwrap();
-    assert_eq!(last["sim_robot"]["success_rate"], 1.0, "{last}");
+    assert_eq!(last["sim_robot"]["success_rate"], 1.0, "{policy}: {last}");
     // The robot's own stats reached the simulator: latency as the robot measured it.
     assert!(last["robot"]["decide_p50_us"].as_f64().unwrap() > 0.0, "{last}");
     robot.signal(libc::SIGTERM);

@@ -280,7 +280,7 @@ impl Driver {
                     (Ok((v, w)), None) => gate.go(v, w, version),
                     (Err(s), _) => gate.stop(&s, version, true),
                 }
-                let mut c = gate.counters.lock().unwrap_or_else(|p| p.into_inner());
+                let mut c = gate.counters.lock();
                 c.decide_us.push(took.as_secs_f32() * 1e6);
                 c.loop_us.push(arrival.elapsed().as_secs_f32() * 1e6);
             }

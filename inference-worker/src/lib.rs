@@ -13,6 +13,7 @@
 //! - [`control`]: the control loop, one decision per scan.
 //! - [`watchdog`]: the timer thread and the gate every command goes through.
 //! - [`installer`]: new weights decoded and built off the control loop.
+//! - [`pi`]: the priority-inheriting mutex of the locks the watchdog takes.
 //! - [`sched`]: real-time scheduling for the watchdog and the control loop.
 //! - [`stats`]: latencies, stops, refusals.
 //! - [`service`]: the Zenoh side.
@@ -23,6 +24,7 @@ pub mod controller;
 pub mod follow;
 pub mod inputs;
 pub mod installer;
+pub mod pi;
 pub mod sched;
 pub mod service;
 pub mod stats;

@@ -21,6 +21,7 @@ use crate::control::{ControlLoop, Driver, Mode, Shared};
 use crate::controller::Stop;
 use crate::inputs::{self, Inputs, Odom, Plan, Scan};
 use crate::installer::Installer;
+use crate::pi::PiMutex;
 use crate::stats::RobotCounters;
 use crate::watchdog::{self, CmdSink, Gate, Health};
 use navrl_policy::{Arch, Policy};
@@ -71,7 +72,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     navrl_proto::messages::check_id("robot id", &opts.id).map_err(anyhow::Error::msg)?;
     let cfg = opts.cfg.clone();
     let mode = if opts.ros.is_some() { Mode::Ros } else { Mode::Native };
-    let counters: Arc<Mutex<RobotCounters>> = Default::default();
+    let counters: Arc<PiMutex<RobotCounters>> = Default::default();
     let shared = Arc::new(Shared { inputs: Mutex::new(Inputs::default()), wake: Default::default() });
     let health = Arc::new(Health::new(mode == Mode::Ros));
     let installer = Installer::new(opts.arch.clone(), opts.trust.clone());
@@ -168,8 +169,8 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     Ok(RobotSummary { stats, weights_installed: installed })
 }
 
-fn robot_stats(id: &str, health: &Health, counters: &Mutex<RobotCounters>, installer: &Installer, shared: &Shared) -> RobotStats {
-    let c = counters.lock().unwrap_or_else(|p| p.into_inner()).clone();
+fn robot_stats(id: &str, health: &Health, counters: &PiMutex<RobotCounters>, installer: &Installer, shared: &Shared) -> RobotStats {
+    let c = counters.lock().clone();
     let (lp50, lp99, lmax) = c.loop_us.summary();
     let (dp50, dp99, dmax) = c.decide_us.summary();
     let inputs = shared

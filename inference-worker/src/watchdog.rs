@@ -17,7 +17,8 @@ use crate::config::RobotConfig;
 use crate::controller::Stop;
 use crate::stats::RobotCounters;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use crate::pi::PiMutex;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Where commands go (ROS `/cmd_vel`, or navrl's command key).
@@ -99,32 +100,28 @@ struct GateState {
 /// commands and stop episodes, and keeps stop commands at the control rate.
 pub struct Gate {
     sink: Box<dyn CmdSink>,
-    state: Mutex<GateState>,
-    pub counters: Arc<Mutex<RobotCounters>>,
+    state: PiMutex<GateState>,
+    pub counters: Arc<PiMutex<RobotCounters>>,
     pub cfg: RobotConfig,
 }
 
 impl Gate {
-    pub fn new(sink: Box<dyn CmdSink>, counters: Arc<Mutex<RobotCounters>>, cfg: RobotConfig) -> Gate {
-        Gate { sink, state: Mutex::new(GateState { stopped: None, logged: Default::default() }), counters, cfg }
-    }
-
-    fn lock(&self) -> std::sync::MutexGuard<'_, GateState> {
-        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    pub fn new(sink: Box<dyn CmdSink>, counters: Arc<PiMutex<RobotCounters>>, cfg: RobotConfig) -> Gate {
+        Gate { sink, state: PiMutex::new(GateState { stopped: None, logged: Default::default() }), counters, cfg }
     }
 
     /// A command that moves the robot.
     pub fn go(&self, v: f32, w: f32, version: u64) {
-        let mut st = self.lock();
+        let mut st = self.state.lock();
         st.stopped = None;
         self.sink.send(v, w, None, version);
-        self.counters.lock().unwrap_or_else(|p| p.into_inner()).commands += 1;
+        self.counters.lock().commands += 1;
     }
 
     /// A zero command with its reason. `repeat_only`: skip it if the same reason
     /// went out less than a period ago (the watchdog's steady stop stream).
     pub fn stop(&self, reason: &Stop, version: u64, repeat_only: bool) {
-        let mut st = self.lock();
+        let mut st = self.state.lock();
         let label = reason.label();
         let now = Instant::now();
         if repeat_only && st.stopped.is_some_and(|(l, t)| l == label && now.duration_since(t) < self.cfg.period()) {
@@ -145,7 +142,7 @@ impl Gate {
         }
         st.stopped = Some((label, now));
         self.sink.send(0.0, 0.0, Some((reason, &text)), version);
-        let mut c = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+        let mut c = self.counters.lock();
         c.commands += 1;
         if fresh {
             *c.stops.entry(label).or_insert(0) += 1;
@@ -198,6 +195,7 @@ pub fn run(health: Arc<Health>, gate: Arc<Gate>, stop: Arc<AtomicBool>) {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use std::sync::Mutex;
 
     /// Every command sent: (v, w, the stop's label).
     pub(crate) struct Record(pub(crate) Mutex<Vec<(f32, f32, Option<String>)>>);
@@ -230,7 +228,7 @@ pub(crate) mod tests {
         t.join().unwrap();
         let cmds = rec.0.lock().unwrap();
         assert!(cmds.iter().any(|c| c.2.as_deref() == Some("no_scan")), "{cmds:?}");
-        let c = gate.counters.lock().unwrap();
+        let c = gate.counters.lock();
         assert_eq!(c.stops.get("no_weights"), Some(&1), "one stop episode per reason run");
     }
 
