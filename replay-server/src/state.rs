@@ -68,7 +68,8 @@ pub struct ReplayConfig {
 impl Default for ReplayConfig {
     fn default() -> Self {
         ReplayConfig {
-            capacity: 100_000,
+            // Ten times the paper's 100,000 (docs/training.md, "A bigger replay table").
+            capacity: 1_000_000,
             table: "uniform".into(),
             limiter: LimiterConfig::default(),
             data_dir: None,

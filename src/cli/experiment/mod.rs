@@ -200,6 +200,35 @@ fn run_name(row: &str, seed: u64) -> String {
     format!("{row}-s{seed}")
 }
 
+/// The config a row's run trains with: the defaults, the row's change, the budget.
+fn row_config(apply: fn(&mut NavrlConfig), name: &str, seed: u64, budget: &Budget) -> NavrlConfig {
+    let mut cfg = NavrlConfig::default();
+    apply(&mut cfg);
+    cfg.run.name = name.to_string();
+    cfg.run.seed = seed;
+    cfg.run.minutes = budget.minutes;
+    cfg.run.max_episodes = budget.episodes;
+    cfg.run.final_eval_scenarios = budget.test_scenarios;
+    cfg.learner.eval_every_env_steps = budget.eval_every_env_steps;
+    cfg.learner.eval_every_episodes = budget.eval_every_episodes;
+    cfg.learner.eval_scenarios = budget.eval_scenarios;
+    cfg
+}
+
+/// A run trained before is reused only with the config its row gives now: after a
+/// default changes, `full` in an old directory is no longer `full`.
+fn same_config(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
+    let path = out.join("configs").join(format!("{name}.toml"));
+    let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
+    let now = cfg.to_toml();
+    let before = NavrlConfig::parse(&text, &path.display().to_string()).map(|c| c.to_toml()).unwrap_or(text);
+    if before != now {
+        let diff: Vec<String> = before.lines().zip(now.lines()).filter(|(b, n)| b != n).take(3).map(|(b, n)| format!("`{}` then, `{}` now", b.trim(), n.trim())).collect();
+        anyhow::bail!("{name} in {} was trained with another config than its row gives now ({}); give another --out", out.display(), diff.join("; "));
+    }
+    Ok(())
+}
+
 fn load_result(dir: &Path, budget: &Budget) -> Option<RunResult> {
     let r: RunResult = serde_json::from_str(&std::fs::read_to_string(dir.join("experiment.json")).ok()?).ok()?;
     (r.budget == *budget).then_some(r)
@@ -281,6 +310,10 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         let name = if row.apply.is_some() { run_name(row.name, seed) } else { row.name.to_string() };
         let dir = a.out.join("runs").join(&name);
         bar.set_message(name.clone());
+        let cfg = row.apply.map(|apply| row_config(apply, &name, seed, &budget));
+        if let Some(cfg) = &cfg {
+            same_config(&a.out, &name, cfg)?;
+        }
         if let Some(r) = load_result(&dir, &budget) {
             tracing::info!("{name}: finished before, skipped");
             results.push(r);
@@ -292,23 +325,13 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
             continue;
         }
         let t = Instant::now();
-        let r = match row.apply {
-            Some(apply) => {
+        let r = match cfg {
+            Some(cfg) => {
                 let recorded = std::fs::read_to_string(dir.join("budget.json")).ok().and_then(|s| serde_json::from_str::<Budget>(&s).ok());
                 if let Some(other) = recorded.as_ref().filter(|b| **b != budget) {
                     anyhow::bail!("{} was trained with another budget ({}); give another --out for this one", dir.display(), other.describe());
                 }
                 if !(recorded.is_some() && dir.join("summary.json").exists()) {
-                    let mut cfg = NavrlConfig::default();
-                    apply(&mut cfg);
-                    cfg.run.name = name.clone();
-                    cfg.run.seed = seed;
-                    cfg.run.minutes = budget.minutes;
-                    cfg.run.max_episodes = budget.episodes;
-                    cfg.run.final_eval_scenarios = budget.test_scenarios;
-                    cfg.learner.eval_every_env_steps = budget.eval_every_env_steps;
-                    cfg.learner.eval_every_episodes = budget.eval_every_episodes;
-                    cfg.learner.eval_scenarios = budget.eval_scenarios;
                     cfg.validate().map_err(|e| anyhow::anyhow!("row {}: {e}", row.name))?;
                     bar.suspend(|| tracing::info!("{name}: training ({})", budget.describe()));
                     train(&a.out, &name, &cfg)?;
@@ -328,4 +351,32 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     let path = report::write(&a.out, &rows, &results, &budget, &command, t0.elapsed().as_secs_f64())?;
     println!("report: {}", path.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// After a default changes, an old `full` run is refused by name and key, not reused.
+    #[test]
+    fn a_run_of_another_config_is_refused_not_reused() {
+        let out = tempfile::tempdir().unwrap();
+        #[derive(clap::Parser)]
+        struct Cmd {
+            #[command(flatten)]
+            a: ExperimentArgs,
+        }
+        let cmd = <Cmd as clap::Parser>::parse_from(["experiment", "--preset", "replay", "--minutes", "1", "--out", "x"]);
+        let budget = Budget::of(&cmd.a).unwrap();
+        let now = row_config(|_| {}, "full-s1", 1, &budget);
+        assert!(same_config(out.path(), "full-s1", &now).is_ok(), "no run yet");
+        std::fs::create_dir_all(out.path().join("configs")).unwrap();
+        std::fs::write(out.path().join("configs/full-s1.toml"), now.to_toml()).unwrap();
+        assert!(same_config(out.path(), "full-s1", &now).is_ok(), "the same config");
+        let mut old = now.clone();
+        old.replay.capacity = 100_000;
+        std::fs::write(out.path().join("configs/full-s1.toml"), old.to_toml()).unwrap();
+        let e = same_config(out.path(), "full-s1", &now).unwrap_err().to_string();
+        assert!(e.contains("full-s1") && e.contains("capacity = 100000") && e.contains("capacity = 1000000"), "{e}");
+    }
 }

@@ -36,7 +36,12 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+}
+
+/// The paper's replay table (Table 4), a tenth of navrl's.
+fn replay_paper() -> Row {
+    departure("replay-paper", "the paper's replay table of 100,000 transitions (replay.capacity; 1,000,000 by default)", |c| c.replay.capacity = 100_000)
 }
 
 pub fn dwa() -> Row {
@@ -85,6 +90,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             departure("state-paper", "eq. 1's state: no lidar sector minima (arch.obs.sectors = 0)", |c| c.arch.obs.sectors = 0),
             departure("goal-target", "the goal features describe the final target, not the carrot (arch.obs.goal = target)", |c| c.arch.obs.goal = GoalInput::Target),
             departure("joint-encoder", "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", |c| c.ddpg.actor_trains_encoder = true),
+            replay_paper(),
             departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
                 c.ddpg.twin_critic = false;
                 c.ddpg.target_noise = 0.0;
@@ -139,7 +145,9 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // Against the collisions: at 10,000-13,000 environment steps/s the paper's
         // 100,000-item table holds the last 8-10 seconds, so a rare contact leaves it
         // before it is replayed much. Ten times the table (DDPG's published size).
-        "replay" => vec![full(), departure("replay-1m", "a table of 1,000,000 transitions, ten times the paper's 100,000 (replay.capacity)", |c| c.replay.capacity = 1_000_000)],
+        // docs/results-replay and results-replay27 ran it when the paper's table was the
+        // default, as `full` against a row `replay-1m`.
+        "replay" => vec![full(), replay_paper()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
