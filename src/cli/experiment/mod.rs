@@ -311,7 +311,10 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         let dir = a.out.join("runs").join(&name);
         bar.set_message(name.clone());
         let cfg = row.apply.map(|apply| row_config(apply, &name, seed, &budget));
-        if let Some(cfg) = &cfg {
+        let recorded = std::fs::read_to_string(dir.join("budget.json")).ok().and_then(|s| serde_json::from_str::<Budget>(&s).ok());
+        // A run trained with another budget is refused below, by name; one of this budget
+        // with another config here. A run never finished is trained again anyway.
+        if let (Some(cfg), Some(true)) = (&cfg, recorded.as_ref().map(|b| *b == budget)) {
             same_config(&a.out, &name, cfg)?;
         }
         if let Some(r) = load_result(&dir, &budget) {
@@ -327,7 +330,6 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         let t = Instant::now();
         let r = match cfg {
             Some(cfg) => {
-                let recorded = std::fs::read_to_string(dir.join("budget.json")).ok().and_then(|s| serde_json::from_str::<Budget>(&s).ok());
                 if let Some(other) = recorded.as_ref().filter(|b| **b != budget) {
                     anyhow::bail!("{} was trained with another budget ({}); give another --out for this one", dir.display(), other.describe());
                 }
