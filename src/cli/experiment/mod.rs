@@ -4,7 +4,8 @@
 //! Every run is a `navrl train` child process with its own config, in
 //! `<out>/runs/<row>-s<seed>/`. A run whose `experiment.json` exists with the same
 //! budget is finished and skipped: an interrupted experiment, or one given more
-//! seeds, picks up where it stopped.
+//! seeds, picks up where it stopped. A finished run whose config is not the one its
+//! row gives now (a default changed since) is refused, not reused.
 
 mod preset;
 mod report;
