@@ -177,8 +177,10 @@ mod tests {
     }
 
     /// The classic inversion on one CPU: a normal thread holds the lock; a FIFO 20
-    /// thread waits for it; a FIFO 10 thread spins for 400 ms, and only then does the
-    /// holder need 20 ms of CPU to finish. Returns whether the waiter got the lock before the spinner
+    /// thread waits for it; a FIFO 10 thread spins for 150 ms, and only then does the
+    /// holder need 20 ms of CPU to finish. The spin is short because the kernel
+    /// throttles real-time threads past 950 ms in a second, which would let the holder
+    /// run anyway. Returns whether the waiter got the lock before the spinner
     /// was done, or None when real-time scheduling is refused here.
     fn waiter_gets_in_before_the_spinner_ends<L: Lock>(lock: Arc<L>) -> Option<bool> {
         let (held, spun, waiting, refused) = (Arc::new(Barrier::new(2)), Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)), Arc::new(AtomicBool::new(false)));
@@ -215,17 +217,26 @@ mod tests {
         }
         // Long enough for the waiter to block on the lock.
         std::thread::sleep(Duration::from_millis(20));
+        let started = Arc::new(AtomicBool::new(false));
         let spinner = {
-            let (spun, refused) = (spun.clone(), refused.clone());
+            let (spun, refused, started) = (spun.clone(), refused.clone(), started.clone());
             std::thread::spawn(move || {
-                if !pin(libc::SCHED_FIFO, 10) {
+                // FIFO before it says so, so that nothing normal delays its move to CPU 0.
+                // SAFETY: sets this thread's own policy.
+                let p = libc::sched_param { sched_priority: 10 };
+                let fifo = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) } == 0;
+                started.store(true, Ordering::SeqCst);
+                if !(fifo && pin(libc::SCHED_FIFO, 10)) {
                     refused.store(true, Ordering::SeqCst);
                 }
                 let t = Instant::now();
-                while t.elapsed() < Duration::from_millis(400) {}
+                while t.elapsed() < Duration::from_millis(150) {}
                 spun.store(true, Ordering::SeqCst);
             })
         };
+        while !started.load(Ordering::SeqCst) {
+            std::thread::yield_now();
+        }
         std::thread::sleep(Duration::from_millis(5));
         go.store(true, Ordering::SeqCst);
         spinner.join().unwrap();
