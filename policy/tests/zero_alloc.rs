@@ -1,5 +1,7 @@
 //! The robot's batch-1 decision (normalise + stack + encode + act) allocates nothing
-//! on the heap once the policy is built: checked with a counting global allocator.
+//! on the heap once the policy is built: checked with a counting global allocator,
+//! which counts the deciding thread's allocations only (libtest's own threads
+//! allocate meanwhile: a full suite once saw 4).
 
 use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
 use navrl_policy::{Arch, Ddpg, Policy, Variant};
@@ -10,16 +12,28 @@ struct Counting;
 
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set on the thread whose allocations count; const-initialised, so reading it
+    /// never allocates.
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(p, l, n) }
     }
 }
@@ -49,9 +63,11 @@ fn batch_one_decision_does_not_allocate() {
             step(k, &mut prev);
         }
         let before = ALLOCS.load(Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
         for k in 10..1010 {
             step(k, &mut prev);
         }
+        COUNTING.with(|c| c.set(false));
         let after = ALLOCS.load(Ordering::Relaxed);
         assert_eq!(after - before, 0, "{variant:?}: {} heap allocations in 1000 decisions", after - before);
         assert!(prev.iter().all(|v| v.is_finite()));
