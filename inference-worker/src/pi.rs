@@ -140,15 +140,13 @@ mod tests {
     use std::sync::{Arc, Barrier, Mutex};
     use std::time::{Duration, Instant};
 
-    /// Pins this thread to CPU 0 and sets its policy; false when refused.
-    fn pin(policy: libc::c_int, prio: i32) -> bool {
-        // SAFETY: scheduling calls on this thread's own id.
+    /// Pins this thread to CPU 0; false when refused.
+    fn pin() -> bool {
+        // SAFETY: sets this thread's own affinity.
         unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_SET(0, &mut set);
-            let pinned = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0;
-            let p = libc::sched_param { sched_priority: prio };
-            pinned && libc::pthread_setschedparam(libc::pthread_self(), policy, &p) == 0
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
         }
     }
 
@@ -188,7 +186,7 @@ mod tests {
         let holder = {
             let (lock, held, go) = (lock.clone(), held.clone(), go.clone());
             std::thread::spawn(move || {
-                pin(libc::SCHED_OTHER, 0);
+                pin();
                 lock.with(|| {
                     held.wait();
                     // Busy until the spinner is on the CPU, so that its 20 ms of work
@@ -203,7 +201,7 @@ mod tests {
         let waiter = {
             let (lock, spun, waiting, refused) = (lock.clone(), spun.clone(), waiting.clone(), refused.clone());
             std::thread::spawn(move || {
-                if !pin(libc::SCHED_FIFO, 20) {
+                if !(crate::sched::realtime(20).is_ok() && pin()) {
                     refused.store(true, Ordering::SeqCst);
                 }
                 waiting.store(true, Ordering::SeqCst);
@@ -222,11 +220,9 @@ mod tests {
             let (spun, refused, started) = (spun.clone(), refused.clone(), started.clone());
             std::thread::spawn(move || {
                 // FIFO before it says so, so that nothing normal delays its move to CPU 0.
-                // SAFETY: sets this thread's own policy.
-                let p = libc::sched_param { sched_priority: 10 };
-                let fifo = unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) } == 0;
+                let fifo = crate::sched::realtime(10).is_ok();
                 started.store(true, Ordering::SeqCst);
-                if !(fifo && pin(libc::SCHED_FIFO, 10)) {
+                if !(fifo && pin()) {
                     refused.store(true, Ordering::SeqCst);
                 }
                 let t = Instant::now();

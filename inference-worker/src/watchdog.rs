@@ -15,9 +15,9 @@
 
 use crate::config::RobotConfig;
 use crate::controller::Stop;
+use crate::pi::PiMutex;
 use crate::stats::RobotCounters;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use crate::pi::PiMutex;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

@@ -219,7 +219,7 @@ fn row_config(apply: fn(&mut NavrlConfig), name: &str, seed: u64, budget: &Budge
 /// A run trained before is reused only with the config its row gives now: after a
 /// default changes, `full` in an old directory is no longer `full`.
 fn same_config(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
-    let path = out.join("configs").join(format!("{name}.toml"));
+    let path = config_path(out, name);
     let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
     let now = cfg.to_toml();
     let before = NavrlConfig::parse(&text, &path.display().to_string()).map(|c| c.to_toml()).unwrap_or(text);
@@ -228,6 +228,11 @@ fn same_config(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> 
         anyhow::bail!("{name} in {} was trained with another config than its row gives now ({}); give another --out", out.display(), diff.join("; "));
     }
     Ok(())
+}
+
+/// Where a run's config is kept, as its row gave it.
+fn config_path(out: &Path, name: &str) -> PathBuf {
+    out.join("configs").join(format!("{name}.toml"))
 }
 
 fn load_result(dir: &Path, budget: &Budget) -> Option<RunResult> {
@@ -245,7 +250,7 @@ fn train(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
     for d in ["configs", "logs", "runs"] {
         std::fs::create_dir_all(out.join(d)).with_context(|| format!("creating {}", out.join(d).display()))?;
     }
-    let cfg_path = out.join("configs").join(format!("{name}.toml"));
+    let cfg_path = config_path(out, name);
     std::fs::write(&cfg_path, cfg.to_toml()).with_context(|| format!("writing {}", cfg_path.display()))?;
     let log_path = out.join("logs").join(format!("{name}.log"));
     let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
