@@ -107,12 +107,8 @@ impl Persistence {
         Ok(Persistence { dir: dir.to_path_buf(), generation: 0 })
     }
 
-    /// Serialises the state into a snapshot body.
-    pub fn encode_state(st: &State) -> Vec<u8> {
-        Self::encode_parts(&st.table, &st.origins, &st.limiter, st.generation)
-    }
-
-    /// `encode_state` of borrowed parts.
+    /// Serialises the state, from borrowed parts, into a snapshot body: only the items
+    /// the table holds, never its preallocated capacity.
     pub fn encode_parts(t: &Table, origins: &Origins, limiter: &RateLimiter, generation: u64) -> Vec<u8> {
         let mut body = Vec::with_capacity(t.len() * (8 * t.obs_dim + 64) + 4096);
         for v in [generation, t.obs_dim as u64, t.act_dim as u64, t.capacity as u64, t.is_fifo() as u64, t.inserted, t.sampled, limiter.inserts, limiter.samples, t.len() as u64] {

@@ -587,8 +587,9 @@ impl ReplayState {
         }
         // Held-back batches are not in the table yet: keep them in the new log.
         let pending: Vec<Vec<u8>> = self.pending.iter().map(|(_, p, _)| p.clone()).collect();
-        let st = State { table: self.table.clone(), origins: self.origins.clone(), limiter: self.limiter.clone(), generation };
-        let body = Persistence::encode_state(&st);
+        // Encoded from borrows: a clone of the table would copy its whole preallocated
+        // capacity (GBs at a million items) on the loop that acknowledges.
+        let body = Persistence::encode_parts(&self.table, &self.origins, &self.limiter, generation);
         for (k, payload) in pending.into_iter().enumerate() {
             if let Some(lsn) = self.log_if(true, &payload) {
                 self.pending[k].2 = lsn;

@@ -1,6 +1,7 @@
 //! `navrl bench replay`: the replay server over Zenoh on TCP loopback, ingesting in
 //! memory, logged without fsync, and logged with fsync (`navrl replay-server`'s
-//! default), then sampling from the last.
+//! default), then sampling from the last; and the time a snapshot of a full table of
+//! the default capacity takes to encode.
 
 use anyhow::Result;
 use clap::Args;
@@ -136,14 +137,40 @@ pub async fn run(b: ReplayBench) -> Result<()> {
         batch.epoch += 1;
     }
     let s = sampled.expect("the fsync phase samples");
+    let snap = snapshot(&batch);
+    if !b.json {
+        println!("snapshot of a full default table: {} items, {} bytes, encoded in {:.0} ms on the server's loop", snap.items, snap.bytes, snap.ms);
+    }
     if !b.json {
         println!("sampling: {} batches of {} ({} bytes) in {:.2} s with {} in flight: {:.0} batches/s, p50 {:.2} ms, p99 {:.2} ms", s.served, b.batch, s.bytes, s.seconds, b.inflight, s.per_s, s.p50_ms, s.p99_ms);
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "replay", "ingest_transitions_per_s": rates[2].round(), "ingest_no_fsync_per_s": rates[1].round(), "ingest_memory_per_s": rates[0].round(), "fsync_cost": ((1.0 - rates[2] / rates[1]) * 1000.0).round() / 1000.0, "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": s.per_s.round(), "sample_batch": b.batch, "sample_bytes": s.bytes, "inflight": b.inflight, "sample_p50_ms": (s.p50_ms * 1000.0).round() / 1000.0, "sample_p99_ms": (s.p99_ms * 1000.0).round() / 1000.0})
+        serde_json::json!({"bench": "replay", "ingest_transitions_per_s": rates[2].round(), "ingest_no_fsync_per_s": rates[1].round(), "ingest_memory_per_s": rates[0].round(), "fsync_cost": ((1.0 - rates[2] / rates[1]) * 1000.0).round() / 1000.0, "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": s.per_s.round(), "sample_batch": b.batch, "sample_bytes": s.bytes, "inflight": b.inflight, "sample_p50_ms": (s.p50_ms * 1000.0).round() / 1000.0, "sample_p99_ms": (s.p99_ms * 1000.0).round() / 1000.0, "snapshot_items": snap.items, "snapshot_bytes": snap.bytes, "snapshot_encode_ms": snap.ms.round()})
     );
     Ok(())
+}
+
+struct Snapshot {
+    items: usize,
+    bytes: usize,
+    ms: f64,
+}
+
+/// Encodes a snapshot of a table of the default capacity, full: the pause a snapshot
+/// costs the replay server's loop (the body is then written on a blocking thread).
+fn snapshot(batch: &navrl_proto::TransitionBatch) -> Snapshot {
+    use navrl_replay::{dedup::Origins, limiter::RateLimiter, persist::Persistence, table::Table};
+    let cap = navrl_replay::ReplayConfig::default().capacity;
+    let mut t = Table::new(batch.obs_dim as usize, batch.act_dim as usize, cap, false);
+    while t.len() < cap {
+        for k in 0..batch.len() {
+            t.push_from(batch, k, 0);
+        }
+    }
+    let t0 = Instant::now();
+    let body = Persistence::encode_parts(&t, &Origins::default(), &RateLimiter::new(Default::default()), 0);
+    Snapshot { items: t.len(), bytes: body.len(), ms: t0.elapsed().as_secs_f64() * 1000.0 }
 }
 
 struct Sampled {
