@@ -48,11 +48,15 @@ pub struct DdpgConfig {
     /// `false` (the default): the actor's part trains the actor alone, on a detached
     /// z^ (`ddpg::learner` says why).
     pub actor_trains_encoder: bool,
+    /// TD3's delayed policy updates (Fujimoto et al., 2018): the actor and every
+    /// Polyak average (targets and the deployed one) step on one update in this many;
+    /// the critics (and encoder) on every update. 1 is the paper's DDPG.
+    pub policy_delay: u32,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1 }
     }
 }
 
@@ -82,6 +86,9 @@ impl DdpgConfig {
         }
         nonneg("target_noise", self.target_noise)?;
         nonneg("target_noise_clip", self.target_noise_clip)?;
+        if !(1..=1000).contains(&self.policy_delay) {
+            return Err(format!("`ddpg.policy_delay` must be in 1..=1000, got {}", self.policy_delay));
+        }
         Ok(())
     }
 }
@@ -99,6 +106,7 @@ mod tests {
             (DdpgConfig { deploy_tau: 2.0, ..Default::default() }, "ddpg.deploy_tau"),
             (DdpgConfig { grad_clip: Some(0.0), ..Default::default() }, "ddpg.grad_clip"),
             (DdpgConfig { batch: 0, ..Default::default() }, "ddpg.batch"),
+            (DdpgConfig { policy_delay: 0, ..Default::default() }, "ddpg.policy_delay"),
         ];
         for (c, key) in bad {
             let e = c.validate().unwrap_err();

@@ -61,6 +61,9 @@ pub struct Ddpg<T: Real> {
     /// Whether `update` folds each batch's states into the normaliser.
     pub learn_normalizer: bool,
     pub updates: u64,
+    /// The actor's loss, smoothness term and gradient norm at its last step
+    /// (`policy_delay`): reported by the updates that skip it.
+    last_actor: [f32; 3],
     // Batch buffers, reused across updates.
     e: DMatrix<T>,
     e2: DMatrix<T>,
@@ -104,6 +107,7 @@ impl<T: Real> Ddpg<T> {
             normalizer: Normalizer::new(arch.obs.state_dim()),
             learn_normalizer: true,
             updates: 0,
+            last_actor: [0.0; 3],
             e: e(),
             e2: e(),
             aprev: e(),
@@ -202,11 +206,15 @@ impl<T: Real> Ddpg<T> {
             self.opt_critic.step(ps)
         };
         st.critic_grad_norm = clip_norm.to_f32();
-        let (la, sm) = self.actor_step_grads();
-        st.actor_loss = la.to_f32();
-        st.smooth = sm.to_f32();
-        st.actor_grad_norm = self.opt_actor.step(self.actor.params_mut()).to_f32();
-        self.soft_update();
+        // Keyed by the update count, so a resumed learner keeps the same phase.
+        if self.updates % u64::from(self.cfg.policy_delay.max(1)) == 0 {
+            let (la, sm) = self.actor_step_grads();
+            let norm = self.opt_actor.step(self.actor.params_mut()).to_f32();
+            self.last_actor = [la.to_f32(), sm.to_f32(), norm];
+            self.soft_update();
+        }
+        // A delayed update reports the actor's figures of its last step.
+        [st.actor_loss, st.smooth, st.actor_grad_norm] = self.last_actor;
         self.updates += 1;
         st
     }
@@ -683,5 +691,29 @@ mod tests {
         // After 20 soft updates at tau = 0.005 the target moved about 10% of the way.
         let moved = (target - start).norm() / (online - start).norm();
         assert!(moved > 0.02 && moved < 0.2, "{moved}");
+    }
+
+    #[test]
+    fn a_policy_delay_of_two_steps_the_actor_and_the_averages_on_every_second_update() {
+        let arch = small(Variant::Full);
+        let b = batch(&arch, 32, 7);
+        let cfg = DdpgConfig { policy_delay: 2, ..Default::default() };
+        let mut d = Ddpg::<f32>::new(arch, cfg, 5);
+        let snap = |d: &Ddpg<f32>| (pick32(d.actor.params()), pick32(d.actor_t.params()), pick32(d.critic_t.params()), pick32(d.deployed.as_ref().unwrap().1.params()), pick32(d.critic.params()));
+        for k in 0..6 {
+            let before = snap(&d);
+            let st = d.update(&b);
+            let after = snap(&d);
+            assert_ne!(before.4, after.4, "update {k}: the critic steps on every update");
+            let stepped = k % 2 == 0;
+            for (what, x, y) in [("actor", &before.0, &after.0), ("target actor", &before.1, &after.1), ("target critic", &before.2, &after.2), ("deployed actor", &before.3, &after.3)] {
+                assert_eq!(x != y, stepped, "update {k}: the {what} steps only on even updates");
+            }
+            assert!(st.actor_grad_norm > 0.0, "update {k}: the actor's last figures are reported");
+        }
+    }
+
+    fn pick32(ps: Vec<&Param<f32>>) -> Vec<DMatrix<f32>> {
+        ps.iter().map(|p| p.value.clone()).collect()
     }
 }

@@ -66,7 +66,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 9] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "default", "tiny"];
+const PRESETS: [&str; 10] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -148,6 +148,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // docs/results-replay and results-replay27 ran it when the paper's table was the
         // default, as `full` against a row `replay-1m`.
         "replay" => vec![full(), replay_paper()],
+        // Against the plateau and the collisions: TD3's third ingredient (navrl has its
+        // clipped double-Q and target smoothing), the actor and the averages stepping on
+        // every second update only, so that they follow a critic that has settled.
+        "delay" => vec![full(), departure("delay-2", "TD3's delayed policy updates: the actor and the Polyak averages step on every second update (ddpg.policy_delay = 2, 1 by default)", |c| c.ddpg.policy_delay = 2), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
