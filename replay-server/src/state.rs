@@ -588,7 +588,7 @@ impl ReplayState {
         // Held-back batches are not in the table yet: keep them in the new log.
         let pending: Vec<Vec<u8>> = self.pending.iter().map(|(_, p, _)| p.clone()).collect();
         // Encoded from borrows: a clone of the table would copy its whole preallocated
-        // capacity (GBs at a million items) on the loop that acknowledges.
+        // capacity (about 620 MB at a million slots) on the loop that acknowledges.
         let body = Persistence::encode_parts(&self.table, &self.origins, &self.limiter, generation);
         for (k, payload) in pending.into_iter().enumerate() {
             if let Some(lsn) = self.log_if(true, &payload) {

@@ -16,8 +16,9 @@ use std::sync::{Arc, Mutex};
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// A policy (`policy.safetensors`) or checkpoint exported by navrl; repeatable.
-    #[arg(long)]
+    /// A policy (`policy.safetensors`) or checkpoint exported by navrl; repeatable, and
+    /// takes several (`--weights runs/*/policy.safetensors`).
+    #[arg(long, num_args = 1..)]
     pub weights: Vec<PathBuf>,
     /// Also drive DWA.
     #[arg(long)]

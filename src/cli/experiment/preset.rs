@@ -66,7 +66,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 10] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "default", "tiny"];
+const PRESETS: [&str; 11] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -152,6 +152,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // clipped double-Q and target smoothing), the actor and the averages stepping on
         // every second update only, so that they follow a critic that has settled.
         "delay" => vec![full(), departure("delay-2", "TD3's delayed policy updates: the actor and the Polyak averages step on every second update (ddpg.policy_delay = 2, 1 by default)", |c| c.ddpg.policy_delay = 2), dwa()],
+        // Against the collisions in narrow gaps (nav2's tb3 sandbox, doors): sectors of
+        // about 8.6 degrees instead of 17, so that a gap between two pillars can read
+        // open in one sector.
+        "sectors" => vec![full(), departure("sectors-42", "twice the lidar sector minima: 42 sectors (arch.obs.sectors, 21 by default)", |c| c.arch.obs.sectors = 42), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
