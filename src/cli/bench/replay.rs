@@ -140,8 +140,6 @@ pub async fn run(b: ReplayBench) -> Result<()> {
     let snap = snapshot(&batch);
     if !b.json {
         println!("snapshot of a full default table: {} items, {} bytes, encoded in {:.0} ms on the server's loop", snap.items, snap.bytes, snap.ms);
-    }
-    if !b.json {
         println!("sampling: {} batches of {} ({} bytes) in {:.2} s with {} in flight: {:.0} batches/s, p50 {:.2} ms, p99 {:.2} ms", s.served, b.batch, s.bytes, s.seconds, b.inflight, s.per_s, s.p50_ms, s.p99_ms);
     }
     println!(
