@@ -26,16 +26,7 @@ fn status_shows_every_role_of_a_running_cluster() {
     server.wait_for(&["\"joined\"", "\"worker\"", "\"w0\""], Duration::from_secs(30));
     std::thread::sleep(Duration::from_secs(5));
 
-    // A worker held back for a whole 3 s window shows a rate of 0 (seen once in a full
-    // suite, cause not established): look again, up to four windows.
-    let mut j = status_json(&endpoint);
-    for _ in 0..3 {
-        if j["workers"][0]["env_steps_per_s"].as_f64().is_some_and(|r| r > 0.0) {
-            break;
-        }
-        eprintln!("worker at rate 0 in this window, looking again: {}", j["workers"][0]);
-        j = status_json(&endpoint);
-    }
+    let j = status_json(&endpoint);
     let roles = j["roles"].as_array().unwrap();
     for (role, id) in [("replay", "replay-0"), ("learner", "learner-0"), ("worker", "w0")] {
         let r = roles.iter().find(|r| r["role"] == role && r["id"] == id).unwrap_or_else(|| panic!("no {role} {id}: {j}"));

@@ -1,8 +1,8 @@
 //! A snapshot is encoded from what the table holds, not from its preallocated
 //! capacity: with a million slots and a few hundred items, encoding one allocates about
-//! the items' bytes. A copy of the table (which a CI run once caught stalling
-//! acknowledgements for seconds at the million-slot default) would allocate the
-//! whole capacity. Checked with a global allocator that sums the bytes this thread
+//! the items' bytes. A copy of the table would allocate the whole capacity (at the
+//! million-slot default, the likely cause of the resends a CI run's duplicates
+//! showed). Checked with a global allocator that sums the bytes this thread
 //! asks for.
 
 use navrl_proto::{encode, Dims, F32s, TransitionBatch};
