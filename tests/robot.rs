@@ -8,7 +8,13 @@
 //! - refused weights keep the current policy; a large weights message installs
 //!   without delaying the commands or the watchdog;
 //! - 100,000 random or mutated messages on every input topic: no panic, no hang,
-//!   the stop stream keeps its period, and every topic's counters add up.
+//!   the stop stream keeps its period, and every topic's counters add up, while the
+//!   robot's stderr is a full pipe that nobody reads (a stalled terminal or journal).
+//!
+//! Deadlines are read against the machine's own pauses ([`util::stall`]): a bare
+//! real-time timer per CPU in this process. A pause of the whole machine (a virtual
+//! machine's host taking its cores) in a deadline's window is added to that deadline
+//! and printed; the robot may add no more than the deadline to it.
 
 mod util;
 
@@ -20,6 +26,7 @@ use rand::{RngExt, SeedableRng};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use util::stall::StallProbe;
 use util::{navrl, Proc};
 use zenoh::Wait;
 
@@ -125,11 +132,17 @@ struct Harness {
     robot: Option<Proc>,
     keys: Keys,
     dir: tempfile::TempDir,
+    probe: StallProbe,
+    /// The robot's stalled stderr and the pipe's capacity.
+    log: Option<(std::io::PipeReader, usize)>,
 }
 
 impl Harness {
     /// A router, the test's robot publishing at 20 Hz, and `navrl robot --ros`.
-    fn start(robot_args: &[&str], with_policy_file: bool) -> Harness {
+    /// `stalled_log`: the robot's stderr is a one-page pipe read only by `drain_log`.
+    fn start(robot_args: &[&str], with_policy_file: bool, stalled_log: bool) -> Harness {
+        // At the robot's watchdog priority (robot.realtime_priority's default).
+        let probe = StallProbe::start(50);
         let (router, ep) = util::router(None);
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         let node = Arc::new(rt.block_on(Node::new(router.clone(), NodeConfig { domain: 0, namespace: "/".into(), name: "test_robot".into(), enclave: "/".into() })).unwrap());
@@ -170,16 +183,20 @@ impl Harness {
                 while !stop.load(Ordering::Relaxed) {
                     let s = scene.lock().unwrap().clone();
                     let now = wall_ns();
-                    pubs.tf.put(&tf_msg(now)).unwrap();
-                    if k % 20 == 0 {
-                        pubs.plan.put(&plan_msg()).unwrap();
+                    // A failed put: the session closed under a failed test; stop quietly.
+                    if pubs.tf.put(&tf_msg(now)).is_err() || (k % 20 == 0 && pubs.plan.put(&plan_msg()).is_err()) {
+                        break;
                     }
                     if s.odom {
-                        pubs.odom.put(&odom_msg(now)).unwrap();
+                        if pubs.odom.put(&odom_msg(now)).is_err() {
+                            break;
+                        }
                         sent.lock().unwrap().push((Instant::now(), false, s.version));
                     }
                     if s.scan {
-                        pubs.scan.put(&scan_msg(&s, now - s.scan_lag_ms * 1_000_000)).unwrap();
+                        if pubs.scan.put(&scan_msg(&s, now - s.scan_lag_ms * 1_000_000)).is_err() {
+                            break;
+                        }
                         sent.lock().unwrap().push((Instant::now(), true, s.version));
                     }
                     k += 1;
@@ -199,8 +216,13 @@ impl Harness {
         } else {
             cmd.arg("--weights-public-key").arg(navrl_proto::auth::hex(key().verifying_key().as_bytes()));
         }
-        let robot = Proc::start(cmd);
-        Harness { router, _node: node, scene, cmds, sent, stats, stop, feeder: Some(feeder), robot: Some(robot), keys, dir }
+        let (robot, log) = if stalled_log {
+            let (r, w, cap) = util::stalled_pipe();
+            (Proc::start_with_stderr(cmd, w), Some((r, cap)))
+        } else {
+            (Proc::start(cmd), None)
+        };
+        Harness { router, _node: node, scene, cmds, sent, stats, stop, feeder: Some(feeder), robot: Some(robot), keys, dir, probe, log }
     }
 
     /// Changes the scene; returns its new version.
@@ -276,8 +298,46 @@ impl Harness {
         self.router.put(self.keys.weights(), encode(w)).congestion_control(zenoh::qos::CongestionControl::Block).wait().unwrap();
     }
 
+    /// The longest gap between commands from `t` to now (its ends included: a stream
+    /// that died counts to now), and the longest less the machine's pause within it.
+    fn longest_gap_after(&self, t: Instant) -> (Duration, Duration) {
+        let mut during = vec![t];
+        during.extend(self.cmds.lock().unwrap().iter().filter(|c| c.0 > t).map(|c| c.0));
+        during.push(Instant::now());
+        let excess = |w: &[Instant]| (w[1] - w[0]).saturating_sub(self.probe.max_in(w[0], w[1]));
+        let gap = during.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(Duration::MAX);
+        (gap, during.windows(2).map(excess).max().unwrap_or(Duration::MAX))
+    }
+
+    /// The robot's watchdog lateness (ms) may exceed the machine's own longest pause by
+    /// less than one period.
+    fn check_watchdog_late(&self, summary: &serde_json::Value) {
+        let late = summary["stats"]["watchdog_max_late_ms"].as_f64().unwrap();
+        let pause = self.probe.max().as_secs_f64() * 1e3;
+        eprintln!("watchdog's timer at most {late:.1} ms late; {}", self.probe.describe());
+        assert!(late < PERIOD.as_secs_f64() * 1e3 + pause, "the watchdog woke {late} ms late, the machine's own timer at most {pause:.1} ms: {summary}");
+    }
+
+    /// How full the robot's stalled stderr is (bytes, capacity); from now on it is
+    /// read, to ours.
+    fn drain_log(&mut self) -> Option<(usize, usize)> {
+        use std::io::Read;
+        use std::os::fd::AsRawFd;
+        let (mut r, cap) = self.log.take()?;
+        let mut held: libc::c_int = 0;
+        // SAFETY: FIONREAD writes the count of unread bytes of our pipe into `held`.
+        unsafe { libc::ioctl(r.as_raw_fd(), libc::FIONREAD, &mut held) };
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 1 << 16];
+            while let Ok(n @ 1..) = r.read(&mut buf) {
+                eprint!("{}", String::from_utf8_lossy(&buf[..n]));
+            }
+        });
+        Some((held.max(0) as usize, cap))
+    }
+
     /// Stops the robot (SIGTERM), returns its summary.
-    fn finish(mut self) -> serde_json::Value {
+    fn finish(&mut self) -> serde_json::Value {
         let mut p = self.robot.take().unwrap();
         p.signal(libc::SIGTERM);
         assert!(p.finish(Duration::from_secs(15)).success(), "navrl robot failed");
@@ -311,16 +371,17 @@ fn case(h: &Harness, reason: &str, inject: impl FnOnce(&Harness) -> Onset, resto
         Onset::Decision => h.last_sent_before(true, stop_at),
     };
     let reaction = stop_at.saturating_duration_since(onset);
+    let pause = h.probe.max_in(onset, stop_at);
     h.wait_stat(reason, |s| s.stops.iter().any(|(k, v)| k == reason && *v > before));
     restore(h);
-    eprintln!("{reason}: zero command {:.1} ms after the condition", reaction.as_secs_f64() * 1e3);
-    assert!(reaction <= PERIOD, "{reason}: the stop came {reaction:?} after the condition, more than one control period");
+    eprintln!("{reason}: zero command {:.1} ms after the condition (the machine paused {:.1} ms meanwhile)", reaction.as_secs_f64() * 1e3, pause.as_secs_f64() * 1e3);
+    assert!(reaction <= PERIOD + pause, "{reason}: the stop came {reaction:?} after the condition, more than one control period beyond the machine's own pause ({pause:?})");
     reaction
 }
 
 #[test]
 fn watchdog_stops_within_one_period_for_every_reason() {
-    let h = Harness::start(&[], false);
+    let mut h = Harness::start(&[], false, false);
     // No weights yet: stops, with the reason, at the control rate.
     h.wait_stat("no_weights", |s| s.stops.iter().any(|(k, _)| k == "no_weights"));
     std::thread::sleep(Duration::from_millis(500));
@@ -371,15 +432,14 @@ fn watchdog_stops_within_one_period_for_every_reason() {
     h.wait_stat("version 5", |s| s.policy_version == 5);
     let took = t.elapsed();
     std::thread::sleep(PERIOD * 4);
-    let during: Vec<Instant> = h.cmds.lock().unwrap().iter().filter(|c| c.0 > t).map(|c| c.0).collect();
-    let gap = during.windows(2).map(|w| w[1] - w[0]).max().unwrap();
-    eprintln!("large weights installed in {:.0} ms; longest gap between commands meanwhile {:.1} ms", took.as_secs_f64() * 1e3, gap.as_secs_f64() * 1e3);
-    assert!(gap <= PERIOD * 2, "commands stalled {gap:?} while large weights installed");
+    let (gap, excess) = h.longest_gap_after(t);
+    eprintln!("large weights installed in {:.0} ms; longest gap between commands meanwhile {:.1} ms, {:.1} ms beyond the machine's pauses", took.as_secs_f64() * 1e3, gap.as_secs_f64() * 1e3, excess.as_secs_f64() * 1e3);
+    assert!(excess <= PERIOD * 2, "commands stalled {gap:?} while large weights installed ({excess:?} beyond the machine's own pause)");
     h.wait_driving(Duration::from_secs(10));
     let summary = h.finish();
     let s = &summary["stats"];
     eprintln!("watchdog reaction (ms): {:?}; robot summary: {summary}", table.iter().map(|(r, d)| (r, (d.as_secs_f64() * 1e4).round() / 10.0)).collect::<Vec<_>>());
-    assert!(s["watchdog_max_late_ms"].as_f64().unwrap() < 50.0, "{summary}");
+    h.check_watchdog_late(&summary);
     assert_eq!(s["weights_refused"], 3, "{summary}");
     for (topic, c) in s["inputs"].as_array().unwrap().iter().map(|c| (c["topic"].as_str().unwrap().to_string(), c)) {
         let refused: u64 = c["refused"].as_array().unwrap().iter().map(|r| r[1].as_u64().unwrap()).sum();
@@ -418,7 +478,7 @@ fn hostile(rng: &mut rand_pcg::Pcg64Mcg, valid: &[u8]) -> Vec<u8> {
 
 #[test]
 fn hostile_frames_on_every_input_topic() {
-    let h = Harness::start(&[], true);
+    let mut h = Harness::start(&[], true, true);
     h.wait_driving(Duration::from_secs(15));
     let per_topic = 100_000usize;
     let now = wall_ns();
@@ -452,11 +512,17 @@ fn hostile_frames_on_every_input_topic() {
     }
     let flood = sent_at.elapsed();
     // Commands kept coming at the control rate throughout (stops, mostly).
-    let during: Vec<Instant> = h.cmds.lock().unwrap().iter().filter(|c| c.0 > sent_at).map(|c| c.0).collect();
-    let gap = during.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(Duration::MAX);
-    eprintln!("{} hostile messages in {:.1} s; {} commands meanwhile, longest gap {:.1} ms", per_topic * topics.len(), flood.as_secs_f64(), during.len(), gap.as_secs_f64() * 1e3);
-    assert!(during.len() as f64 >= flood.as_secs_f64() / PERIOD.as_secs_f64() * 0.7, "the stop stream kept its period");
-    assert!(gap <= PERIOD * 3, "commands stalled {gap:?} during the flood");
+    let during = h.cmds.lock().unwrap().iter().filter(|c| c.0 > sent_at).count();
+    let (gap, excess) = h.longest_gap_after(sent_at);
+    eprintln!("{} hostile messages in {:.1} s; {during} commands meanwhile, longest gap {:.1} ms, {:.1} ms beyond the machine's pauses", per_topic * topics.len(), flood.as_secs_f64(), gap.as_secs_f64() * 1e3, excess.as_secs_f64() * 1e3);
+    assert!(during as f64 >= flood.as_secs_f64() / PERIOD.as_secs_f64() * 0.7, "the stop stream kept its period");
+    assert!(excess <= PERIOD * 3, "commands stalled {gap:?} during the flood ({excess:?} beyond the machine's own pause)");
+    // All along, the robot's stderr was full and unread: its log lines waited, its
+    // commands did not.
+    let (held, cap) = h.drain_log().unwrap();
+    eprintln!("the robot's stderr: {held} bytes waiting in a {cap}-byte pipe that nobody read");
+    // Within one log line of full: the next line could not be written.
+    assert!(held + 512 >= cap, "the robot logged less than the stalled pipe holds ({held} of {cap} bytes): the stall was never felt");
     // Still alive and deciding afterwards.
     h.wait_driving(Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(1200));
@@ -475,6 +541,6 @@ fn hostile_frames_on_every_input_topic() {
         assert!(r1 - r0 >= per_topic as u64, "{name}: every hostile message was received and counted ({} of {per_topic})", r1 - r0);
         assert!(f1 as usize >= per_topic / 10, "{name}: the hostile values were refused ({f1})");
     }
-    assert!(s["watchdog_max_late_ms"].as_f64().unwrap() < 50.0, "{summary}");
+    h.check_watchdog_late(&summary);
     assert!(s["stops"].as_array().unwrap().iter().any(|r| r[0] == "malformed_input"), "{summary}");
 }

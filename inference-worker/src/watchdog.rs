@@ -129,23 +129,25 @@ impl Gate {
         }
         let fresh = st.stopped.is_none_or(|(l, _)| l != label);
         let text = reason.describe(&self.cfg);
-        if fresh {
-            let n = st.logged.entry(label).or_insert(0);
-            *n += 1;
-            if n.is_power_of_two() {
-                if reason.is_safety() {
-                    tracing::warn!("robot: stop: {text} ({n} {label} stops so far)");
-                } else {
-                    tracing::info!("robot: {text}");
-                }
-            }
-        }
+        let log = fresh.then(|| *st.logged.entry(label).and_modify(|n| *n += 1).or_insert(1)).filter(|n| n.is_power_of_two());
         st.stopped = Some((label, now));
         self.sink.send(0.0, 0.0, Some((reason, &text)), version);
-        let mut c = self.counters.lock();
-        c.commands += 1;
-        if fresh {
-            *c.stops.entry(label).or_insert(0) += 1;
+        {
+            let mut c = self.counters.lock();
+            c.commands += 1;
+            if fresh {
+                *c.stops.entry(label).or_insert(0) += 1;
+            }
+        }
+        // Logged after the command is out and the gate is free: a log line may wait
+        // on its writer, a stop may not.
+        drop(st);
+        if let Some(n) = log {
+            if reason.is_safety() {
+                tracing::warn!("robot: stop: {text} ({n} {label} stops so far)");
+            } else {
+                tracing::info!("robot: {text}");
+            }
         }
     }
 }

@@ -61,9 +61,12 @@ enum Cmd {
     },
 }
 
-pub fn init_tracing(filter: &str) {
+/// Keep the guard until exit: dropping it flushes the log.
+pub fn init_tracing(filter: &str) -> tracing_appender::non_blocking::WorkerGuard {
     let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(|| progress::LogWriter).with_target(false).try_init();
+    let (writer, guard) = progress::log_writer();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(writer).with_target(false).try_init();
+    guard
 }
 
 fn keygen(file: &std::path::Path) -> anyhow::Result<()> {
@@ -91,7 +94,7 @@ pub fn run() -> ExitCode {
     let cli = Cli::parse();
     // Anchors the process start that every role's stats report.
     let _ = navrl_proto::Presence::of_process();
-    init_tracing(&cli.log);
+    let log = init_tracing(&cli.log);
     panics_are_failures();
     let res = match cli.cmd {
         Cmd::Train(a) => train::run(a),
@@ -107,6 +110,8 @@ pub fn run() -> ExitCode {
         Cmd::Chaos(a) => chaos::run(a),
         Cmd::Status(a) => status::run(a),
     };
+    // The log's last lines before the error that ends it.
+    drop(log);
     match res {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

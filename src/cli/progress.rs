@@ -7,6 +7,10 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 static BAR: OnceLock<ProgressBar> = OnceLock::new();
+static DROPPED: OnceLock<tracing_appender::non_blocking::ErrorCounter> = OnceLock::new();
+
+/// Log lines that may wait for stderr before the newest are dropped.
+const LOG_QUEUE: usize = 16_384;
 static EVENTS: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
 
 /// Event lines also go to `path` (appended), e.g. the run directory's `events.jsonl`.
@@ -59,6 +63,22 @@ pub fn update(b: &ProgressBar, elapsed: Duration, updates: u64, env_steps: u64, 
         lag,
         replay_size / 1000
     ));
+}
+
+/// The log's writer. Lines go to a thread that writes them out; when that thread is
+/// [`LOG_QUEUE`] lines behind, new ones are dropped and counted. The thread that logs
+/// never waits for stderr: a full pipe, a paused terminal or a slow journal held the
+/// robot's stop commands 100-200 ms while a stop's log line waited (tests/robot.rs
+/// reproduces it with a stalled reader). The guard flushes at exit.
+pub fn log_writer() -> (tracing_appender::non_blocking::NonBlocking, tracing_appender::non_blocking::WorkerGuard) {
+    let (w, guard) = tracing_appender::non_blocking::NonBlockingBuilder::default().lossy(true).buffered_lines_limit(LOG_QUEUE).thread_name("log").finish(LogWriter);
+    let _ = DROPPED.set(w.error_counter());
+    (w, guard)
+}
+
+/// Log lines dropped so far because stderr could not keep up.
+pub fn log_lines_dropped() -> u64 {
+    DROPPED.get().map_or(0, |c| c.dropped_lines() as u64)
 }
 
 /// stderr, but printed above the progress bar while one is shown.

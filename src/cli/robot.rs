@@ -102,7 +102,8 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
             }
         };
         let sum = navrl_inference::run(navrl.clone(), ros.clone(), opts, stop).await?;
-        let json = serde_json::to_value(&sum)?;
+        let mut json = serde_json::to_value(&sum)?;
+        json["log_lines_dropped"] = super::progress::log_lines_dropped().into();
         if let Some(p) = &summary_path {
             std::fs::write(p, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", p.display()))?;
         }

@@ -1,6 +1,8 @@
 //! Helpers for tests that start the real `navrl` binary.
 #![allow(dead_code)]
 
+pub mod stall;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -96,6 +98,19 @@ pub fn router(lease_ms: Option<u64>) -> (zenoh::Session, String) {
     (zenoh::open(c).wait().unwrap(), ep)
 }
 
+/// A pipe of the smallest capacity (one page), for a child's stderr that nobody reads
+/// until the test says so: the terminal or journal that stops taking output.
+pub fn stalled_pipe() -> (std::io::PipeReader, Stdio, usize) {
+    use std::os::fd::AsRawFd;
+    let (r, w) = std::io::pipe().unwrap();
+    // SAFETY: resizes a pipe this function owns; F_GETPIPE_SZ reads what it became.
+    let cap = unsafe {
+        libc::fcntl(w.as_raw_fd(), libc::F_SETPIPE_SZ, 4096);
+        libc::fcntl(w.as_raw_fd(), libc::F_GETPIPE_SZ)
+    };
+    (r, Stdio::from(w), cap.max(0) as usize)
+}
+
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
@@ -108,8 +123,12 @@ pub struct Proc {
 }
 
 impl Proc {
-    pub fn start(mut cmd: Command) -> Proc {
-        let mut child = cmd.stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().expect("starting navrl");
+    pub fn start(cmd: Command) -> Proc {
+        Proc::start_with_stderr(cmd, Stdio::inherit())
+    }
+
+    pub fn start_with_stderr(mut cmd: Command, stderr: Stdio) -> Proc {
+        let mut child = cmd.stdout(Stdio::piped()).stderr(stderr).spawn().expect("starting navrl");
         let out = child.stdout.take().unwrap();
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
