@@ -8,10 +8,10 @@ use std::time::Duration;
 
 static BAR: OnceLock<ProgressBar> = OnceLock::new();
 static DROPPED: OnceLock<tracing_appender::non_blocking::ErrorCounter> = OnceLock::new();
+static EVENTS: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
 
 /// Log lines that may wait for stderr before the newest are dropped.
 const LOG_QUEUE: usize = 16_384;
-static EVENTS: std::sync::Mutex<Option<std::fs::File>> = std::sync::Mutex::new(None);
 
 /// Event lines also go to `path` (appended), e.g. the run directory's `events.jsonl`.
 pub fn events_to(path: &std::path::Path) -> std::io::Result<()> {

@@ -75,7 +75,7 @@ impl StallProbe {
         let over = |ms: u64| late.iter().filter(|e| e.1 > Duration::from_millis(ms)).count();
         let steal = self.steal0.zip(cpu_ticks()).map(|((s0, t0), (s1, t1))| format!("{:.2} %", 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64)).unwrap_or_else(|| "unknown".into());
         format!(
-            "the machine's own timer ({} per CPU, {}): longest pause {:.1} ms, {} over 10 ms, {} over 40 ms; steal {steal}",
+            "the machine's own timer ({} per CPU, {}): longest pause over 2 ms {:.1} ms (0: none), {} over 10 ms, {} over 40 ms; steal {steal}",
             if self.realtime { "SCHED_FIFO" } else { "normal scheduling" },
             format_args!("{} ms ticks", TICK.as_millis()),
             max.as_secs_f64() * 1e3,

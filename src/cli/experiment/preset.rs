@@ -66,7 +66,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 11] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "default", "tiny"];
+const PRESETS: [&str; 12] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -156,6 +156,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // about 8.6 degrees instead of 17, so that a gap between two pillars can read
         // open in one sector.
         "sectors" => vec![full(), departure("sectors-42", "twice the lidar sector minima: 42 sectors (arch.obs.sectors, 21 by default)", |c| c.arch.obs.sectors = 42), dwa()],
+        // Against the plateau: half the replay ratio. On two cores the learner and the
+        // workers share the CPU, so each transition replayed 4 times instead of 8 buys
+        // more, fresher data (and more of the rare contacts) for fewer updates.
+        "ratio" => vec![full(), departure("spi-4", "each transition replayed 4 times on average, not 8 (replay.limiter.samples_per_insert)", |c| c.replay.limiter.samples_per_insert = 4.0), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
