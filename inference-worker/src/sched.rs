@@ -54,3 +54,12 @@ pub fn lower() {
         }
     }
 }
+
+/// The machine's (steal, total) CPU ticks from /proc/stat: on a virtual machine, time
+/// the host ran something else while this one wanted its cores, which no code here
+/// can win back. `navrl bench robot` and the timing tests report it.
+pub fn cpu_ticks() -> Option<(u64, u64)> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
+    Some((*v.get(7)?, v.iter().take(8).sum()))
+}

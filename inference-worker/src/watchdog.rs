@@ -153,7 +153,8 @@ impl Gate {
 }
 
 /// The watchdog's timer: sleeps to the next tick, five per control period, and says
-/// how late it woke. `navrl bench robot` runs a bare one beside the watchdog.
+/// how late it woke. `navrl bench robot` and tests/util/stall.rs run bare ones beside
+/// the watchdog.
 pub struct Ticker {
     tick: Duration,
     next: Instant,

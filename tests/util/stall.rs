@@ -3,17 +3,18 @@
 //! On a shared virtual machine the host can take a vCPU away for tens of
 //! milliseconds (steal). No thread on the guest, real-time or not, runs meanwhile, so
 //! a deadline of one control period cannot be met across such a pause by any code. A
-//! bare timer per CPU, pinned there at the watchdog's scheduling, sleeps in short ticks
-//! and records how late it woke: a timing test reads its figure against the pauses
-//! this probe saw in the same window, and prints both.
+//! bare timer per CPU (the watchdog's own `Ticker`, at 2 ms ticks), pinned there at
+//! the watchdog's scheduling, records how late it woke: a timing test reads its
+//! figure against the pauses this probe saw in the same window, and prints both.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// The probe's tick: finer than the watchdog's 10 ms, so a pause is timed closely.
-const TICK: Duration = Duration::from_millis(2);
+use navrl_inference::watchdog::Ticker;
+use navrl_inference::{sched, RobotConfig};
+
 /// Wake-ups later than this are kept (the scheduler's ordinary jitter is not).
 const KEEP: Duration = Duration::from_millis(2);
 
@@ -23,12 +24,12 @@ pub struct StallProbe {
     late: Arc<Mutex<Vec<(Instant, Duration)>>>,
     threads: Vec<JoinHandle<()>>,
     steal0: Option<(u64, u64)>,
-    pub realtime: bool,
+    realtime: bool,
 }
 
 impl StallProbe {
     /// One timer per CPU this process may use, at `SCHED_FIFO` `priority` where allowed.
-    pub fn start(priority: i32) -> StallProbe {
+    pub fn start(priority: u8) -> StallProbe {
         let stop = Arc::new(AtomicBool::new(false));
         let late: Arc<Mutex<Vec<(Instant, Duration)>>> = Default::default();
         let rt = Arc::new(AtomicBool::new(true));
@@ -37,25 +38,22 @@ impl StallProbe {
             .map(|cpu| {
                 let (stop, late, rt) = (stop.clone(), late.clone(), rt.clone());
                 std::thread::spawn(move || {
-                    if !pin(cpu, priority) {
+                    if !(pin(cpu) && sched::realtime(priority).is_ok()) {
                         rt.store(false, Ordering::Relaxed);
                     }
-                    let mut next = Instant::now() + TICK;
+                    let mut ticker = Ticker::new(&probe_cfg());
                     while !stop.load(Ordering::Relaxed) {
-                        std::thread::sleep(next.saturating_duration_since(Instant::now()));
-                        let woke = Instant::now();
-                        let l = woke.saturating_duration_since(next);
+                        let l = ticker.wait();
                         if l > KEEP {
-                            late.lock().unwrap().push((woke, l));
+                            late.lock().unwrap().push((Instant::now(), l));
                         }
-                        next = woke.max(next) + TICK;
                     }
                 })
             })
             .collect();
-        std::thread::sleep(TICK * 2);
+        std::thread::sleep(probe_cfg().period() / 2);
         let realtime = rt.load(Ordering::Relaxed);
-        StallProbe { stop, late, threads, steal0: cpu_ticks(), realtime }
+        StallProbe { stop, late, threads, steal0: sched::cpu_ticks(), realtime }
     }
 
     /// The longest pause that overlapped `[from, to]`, on any CPU.
@@ -73,11 +71,10 @@ impl StallProbe {
         let max = self.max();
         let late = self.late.lock().unwrap();
         let over = |ms: u64| late.iter().filter(|e| e.1 > Duration::from_millis(ms)).count();
-        let steal = self.steal0.zip(cpu_ticks()).map(|((s0, t0), (s1, t1))| format!("{:.2} %", 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64)).unwrap_or_else(|| "unknown".into());
+        let steal = self.steal0.zip(sched::cpu_ticks()).map(|((s0, t0), (s1, t1))| format!("{:.2} %", 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64)).unwrap_or_else(|| "unknown".into());
         format!(
-            "the machine's own timer ({} per CPU, {}): longest pause over 2 ms {:.1} ms (0: none), {} over 10 ms, {} over 40 ms; steal {steal}",
+            "the machine's own timer ({} per CPU, 2 ms ticks): longest pause over 2 ms {:.1} ms (0: none), {} over 10 ms, {} over 40 ms; steal {steal}",
             if self.realtime { "SCHED_FIFO" } else { "normal scheduling" },
-            format_args!("{} ms ticks", TICK.as_millis()),
             max.as_secs_f64() * 1e3,
             over(10),
             over(40)
@@ -106,21 +103,18 @@ fn cpus() -> Vec<usize> {
     }
 }
 
-/// Pins this thread to `cpu` under `SCHED_FIFO`; false when either is refused.
-fn pin(cpu: usize, priority: i32) -> bool {
-    // SAFETY: sets this thread's own affinity and policy; a refusal changes nothing.
+/// Pins this thread to `cpu`; false when refused.
+fn pin(cpu: usize) -> bool {
+    // SAFETY: sets this thread's own affinity; a refusal changes nothing.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
         libc::CPU_SET(cpu, &mut set);
-        let pinned = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0;
-        let p = libc::sched_param { sched_priority: priority };
-        pinned && libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &p) == 0
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
     }
 }
 
-/// The machine's (steal, total) CPU ticks from /proc/stat.
-fn cpu_ticks() -> Option<(u64, u64)> {
-    let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
-    Some((*v.get(7)?, v.iter().take(8).sum()))
+/// The watchdog's timer at a 10 ms period: 2 ms ticks, finer than the watchdog's
+/// 10 ms, so that a pause is timed closely.
+fn probe_cfg() -> RobotConfig {
+    RobotConfig { control_period: 0.01, ..Default::default() }
 }

@@ -139,7 +139,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
         tokio::time::sleep(Duration::from_millis(50)).await;
         anyhow::ensure!(t0.elapsed() < Duration::from_secs(20), "navrl robot never drove in the benchmark");
     }
-    let cpu0 = cpu_ticks();
+    let cpu0 = navrl_inference::sched::cpu_ticks();
     let (timer_stop, timer) = reference_timer(timer_cfg);
     let mut big = weights(&Ddpg::<f32>::new(Arch { hidden: b.large_hidden, ..arch.clone() }, Default::default(), 2).export_policy(1000), "bench", &key);
     big.tensors[0].data.0[0] += 1.0;
@@ -187,7 +187,7 @@ pub async fn run(b: RobotBench) -> Result<()> {
     let floor_large = transport_floor(&router, &robot_ros, Some((&robot_navrl, big.clone())), steps, inputs).await?;
     timer_stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let timer_late_ms = timer.join().map_err(|_| anyhow::anyhow!("the reference timer panicked"))?;
-    let steal = cpu0.zip(cpu_ticks()).map(|((s0, t0), (s1, t1))| 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64);
+    let steal = cpu0.zip(navrl_inference::sched::cpu_ticks()).map(|((s0, t0), (s1, t1))| 100.0 * (s1 - s0) as f64 / (t1 - t0).max(1) as f64);
     let _ = stop_tx.send(());
     let summary = robot.await??;
     for s in [robot_ros, robot_navrl, router] {
@@ -292,15 +292,6 @@ async fn transport_floor(router: &zenoh::Session, robot: &zenoh::Session, large:
         tokio::time::sleep(next.saturating_duration_since(Instant::now())).await;
     }
     Ok(out)
-}
-
-/// The machine's (steal, total) CPU ticks from /proc/stat: on a virtual machine, time
-/// the host ran something else while this one wanted its cores, which no code here
-/// can win back.
-fn cpu_ticks() -> Option<(u64, u64)> {
-    let stat = std::fs::read_to_string("/proc/stat").ok()?;
-    let v: Vec<u64> = stat.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
-    Some((*v.get(7)?, v.iter().take(8).sum()))
 }
 
 /// A thread that only sleeps on the watchdog's timer (`watchdog::Ticker`, the same
