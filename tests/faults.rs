@@ -307,7 +307,7 @@ fn hostile(t: &mut Table) {
     let keys = Keys::new(RUN).unwrap();
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
     let d = c.dims;
-    let batch = |worker: &str, n: usize, v: f32| TransitionBatch { worker: worker.into(), epoch: 9, floor: 0, obs_dim: d.obs_dim as u32, act_dim: 2, seq: (0..n as u64).collect(), policy_version: vec![1; n], env_slot: vec![0; n], step: vec![0; n], obs: F32s(vec![v; n * d.obs_dim]), next_obs: F32s(vec![0.1; n * d.obs_dim]), action: F32s(vec![0.0; 2 * n]), prev_action: F32s(vec![0.0; 2 * n]), reward: F32s(vec![0.0; n]), done: vec![0; n], truncated: vec![0; n], logp: F32s::default() };
+    let batch = |worker: &str, n: usize, v: f32| TransitionBatch { worker: worker.into(), epoch: 9, floor: 0, obs_dim: d.obs_dim as u32, act_dim: 2, seq: (0..n as u64).collect(), policy_version: vec![1; n], env_slot: vec![0; n], step: vec![0; n], obs: F32s(vec![v; n * d.obs_dim]), next_obs: F32s(vec![0.1; n * d.obs_dim]), action: F32s(vec![0.0; 2 * n]), prev_action: F32s(vec![0.0; 2 * n]), reward: F32s(vec![0.0; n]), done: vec![0; n], truncated: vec![0; n], logp: F32s::default(), ..Default::default() };
     let valid = encode(&batch("h1", 8, 0.5));
     // Captured real weights, to replay later.
     let captured: Arc<Mutex<Option<Vec<u8>>>> = Default::default();

@@ -18,7 +18,8 @@ fuzz_target!(|data: &[u8]| {
     let _ = decode::<Command>(data, &d);
     // Also behind a valid header, so the fuzzer reaches the bodies quickly.
     if data.len() > 1 {
-        let mut framed = b"NVRL\x01\x00".to_vec();
+        let mut framed = navrl_proto::codec::MAGIC.to_vec();
+        framed.extend_from_slice(&navrl_proto::codec::SCHEMA_VERSION.to_le_bytes());
         framed.push(1 + data[0] % 7);
         framed.push(0);
         framed.extend_from_slice(&data[1..]);

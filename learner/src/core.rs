@@ -68,6 +68,8 @@ pub fn to_batch(s: SampleBatch) -> Batch {
         logp: s.logp.0,
         stream: s.stream,
         seq: s.step.iter().map(|x| *x as u64).collect(),
+        horizon: s.horizon,
+        last_action: s.last_action.0,
     }
 }
 

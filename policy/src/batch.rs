@@ -23,6 +23,12 @@ pub struct Batch {
     /// Trajectory keys (PPO): an id per (worker, epoch, env slot) and the step in it.
     pub stream: Vec<u64>,
     pub seq: Vec<u64>,
+    /// Environment steps each transition spans (n-step returns): its target
+    /// bootstraps with gamma^horizon. Empty: one step each.
+    pub horizon: Vec<u8>,
+    /// n x act_dim: the action just before `next_obs`, which the target encoder reads
+    /// beside it. Empty: `action`, as with one step each.
+    pub last_action: Vec<f32>,
 }
 
 impl Batch {
@@ -48,6 +54,12 @@ impl Batch {
         }
         if !self.logp.is_empty() {
             chk("logp", self.logp.len(), n)?;
+        }
+        if !self.horizon.is_empty() {
+            chk("horizon", self.horizon.len(), n)?;
+        }
+        if !self.last_action.is_empty() {
+            chk("last_action", self.last_action.len(), n * self.act_dim)?;
         }
         Ok(())
     }

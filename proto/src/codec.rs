@@ -18,7 +18,8 @@ use bincode::{Decode, Encode};
 
 pub const MAGIC: [u8; 4] = *b"NVRL";
 /// 2: transition batches carry the worker's `floor`; replay stats carry refusals.
-pub const SCHEMA_VERSION: u16 = 2;
+/// 3: transition and sample batches carry each transition's `horizon` and `last_action` (n-step returns).
+pub const SCHEMA_VERSION: u16 = 3;
 pub const HEADER: usize = 8;
 
 
@@ -200,6 +201,7 @@ mod tests {
             done: vec![0; n],
             truncated: vec![0; n],
             logp: F32s::default(),
+            ..Default::default()
         }
     }
 
@@ -229,6 +231,27 @@ mod tests {
     }
 
     #[test]
+    fn n_step_columns_are_checked() {
+        let mut b = batch(5, 10);
+        b.horizon = vec![1, 3, 16, 2, 1];
+        b.last_action = F32s(vec![0.25; 10]);
+        assert_eq!(decode::<TransitionBatch>(&encode(&b), &D).unwrap(), b);
+        for bad in [0, MAX_HORIZON + 1] {
+            let mut h = b.clone();
+            h.horizon[3] = bad;
+            assert!(matches!(decode::<TransitionBatch>(&encode(&h), &D), Err(ProtoError::Invalid { field: "horizon", .. })), "{bad}");
+        }
+        let mut short = b.clone();
+        short.horizon.pop();
+        assert!(matches!(decode::<TransitionBatch>(&encode(&short), &D), Err(ProtoError::Length { field: "horizon", .. })));
+        let mut la = b.clone();
+        la.last_action.0.pop();
+        assert!(matches!(decode::<TransitionBatch>(&encode(&la), &D), Err(ProtoError::Length { field: "last_action", .. })));
+        la.last_action = F32s(vec![f32::INFINITY; 10]);
+        assert!(matches!(decode::<TransitionBatch>(&encode(&la), &D), Err(ProtoError::NonFinite { field: "last_action", .. })));
+    }
+
+    #[test]
     fn hostile_length_prefix_does_not_allocate() {
         // A float array claiming 2^60 elements must fail on the limit, not on OOM.
         let mut bytes = encode(&batch(0, 0));
@@ -243,7 +266,7 @@ mod tests {
     fn each_kind_reserves_at_most_its_own_limit() {
         // A stats message whose `rejected` list claims 100,000 entries (a few MB, well
         // under the largest kind's limit): refused on the stats kind's own 1 MiB.
-        let mut s = b"NVRL\x02\x00\x05\x00".to_vec();
+        let mut s = b"NVRL\x03\x00\x05\x00".to_vec();
         s.extend_from_slice(&0u32.to_le_bytes());
         s.extend_from_slice(&[0; 64]);
         s.extend_from_slice(&100_000u64.to_le_bytes());
@@ -265,7 +288,7 @@ mod tests {
 
         #[test]
         fn header_plus_random_body_never_panics(kind in 1u8..8, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
-            let mut data = b"NVRL\x02\x00".to_vec();
+            let mut data = b"NVRL\x03\x00".to_vec();
             data.push(kind);
             data.push(0);
             data.extend(body);

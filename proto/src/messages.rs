@@ -11,6 +11,9 @@ use bincode::{Decode, Encode};
 /// its square summed over a table would overflow the learner's f32 statistics.
 pub const PLAUSIBLE: f32 = 1e6;
 
+/// Most environment steps one transition may span (n-step returns).
+pub const MAX_HORIZON: u8 = 16;
+
 fn finite(field: &'static str, v: &F32s) -> Result<(), ProtoError> {
     if let Some(index) = v.first_non_finite() {
         return Err(ProtoError::NonFinite { field, index });
@@ -68,6 +71,13 @@ pub struct TransitionBatch {
     pub truncated: Vec<u8>,
     /// Behaviour log-probabilities (PPO); empty otherwise.
     pub logp: F32s,
+    /// Environment steps each transition spans (n-step returns): its reward is the
+    /// discounted sum over them and `next_obs` the state after the last. Empty: one
+    /// step each.
+    pub horizon: Vec<u8>,
+    /// The action just before `next_obs` (the last of the horizon's), which the
+    /// encoder reads beside it. Empty: `action`, as with one step each.
+    pub last_action: F32s,
 }
 
 impl TransitionBatch {
@@ -84,7 +94,7 @@ impl Message for TransitionBatch {
     fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
         check_id("worker", &self.worker)?;
         let n = self.seq.len();
-        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step }.check(n, d)?;
+        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step, horizon: &self.horizon, last_action: &self.last_action }.check(n, d)?;
         len("env_slot", self.env_slot.len(), n)?;
         if let Some(i) = self.seq.windows(2).position(|w| w[1] <= w[0]) {
             return Err(ProtoError::Invalid { field: "seq", reason: format!("not strictly increasing at index {}", i + 1) });
@@ -160,6 +170,10 @@ pub struct SampleBatch {
     /// Trajectory keys: one id per (worker, epoch, env slot), and seq within it.
     pub stream: Vec<u64>,
     pub step: Vec<u32>,
+    /// Environment steps each transition spans (see `TransitionBatch::horizon`).
+    pub horizon: Vec<u8>,
+    /// The action just before `next_obs` (see `TransitionBatch::last_action`).
+    pub last_action: F32s,
 }
 
 impl SampleBatch {
@@ -175,7 +189,7 @@ impl Message for SampleBatch {
     const KIND: Kind = Kind::SampleBatch;
     fn validate(&self, d: &Dims) -> Result<(), ProtoError> {
         let n = self.reward.len();
-        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step }.check(n, d)?;
+        Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step, horizon: &self.horizon, last_action: &self.last_action }.check(n, d)?;
         len("stream", self.stream.len(), n)?;
         Ok(())
     }
@@ -494,6 +508,8 @@ struct Columns<'a> {
     logp: &'a F32s,
     policy_version: &'a [u64],
     step: &'a [u32],
+    horizon: &'a [u8],
+    last_action: &'a F32s,
 }
 
 impl Columns<'_> {
@@ -517,7 +533,16 @@ impl Columns<'_> {
         if !self.logp.is_empty() {
             len("logp", self.logp.len(), n)?;
         }
-        for (f, v) in [("obs", self.obs), ("next_obs", self.next_obs), ("action", self.action), ("prev_action", self.prev_action), ("reward", self.reward), ("logp", self.logp)] {
+        if !self.horizon.is_empty() {
+            len("horizon", self.horizon.len(), n)?;
+        }
+        if !self.last_action.is_empty() {
+            len("last_action", self.last_action.len(), n * a)?;
+        }
+        if let Some(i) = self.horizon.iter().position(|h| !(1..=MAX_HORIZON).contains(h)) {
+            return Err(ProtoError::Invalid { field: "horizon", reason: format!("{} at index {i}, must be 1..={MAX_HORIZON}", self.horizon[i]) });
+        }
+        for (f, v) in [("obs", self.obs), ("next_obs", self.next_obs), ("action", self.action), ("prev_action", self.prev_action), ("reward", self.reward), ("logp", self.logp), ("last_action", self.last_action)] {
             finite(f, v)?;
         }
         Ok(())

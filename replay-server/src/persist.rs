@@ -23,7 +23,8 @@ use std::path::{Path, PathBuf};
 
 const SNAP_MAGIC: &[u8; 8] = b"NVRLSNAP";
 /// 2: ranges in the origin bookkeeping, refusals, lost seqs.
-const SNAP_VERSION: u32 = 2;
+/// 3: each item's horizon and last action (n-step returns).
+const SNAP_VERSION: u32 = 3;
 /// Largest table a snapshot may declare: its preallocation (bytes).
 const MAX_TABLE_BYTES: u64 = 16 << 30;
 
@@ -120,9 +121,11 @@ impl Persistence {
             put_f32s(&mut body, it.next_obs);
             put_f32s(&mut body, it.action);
             put_f32s(&mut body, it.prev_action);
+            put_f32s(&mut body, it.last_action);
             put_f32s(&mut body, &[it.reward, it.logp]);
             body.push(it.done);
             body.push(it.truncated);
+            body.push(it.horizon);
             put_u64(&mut body, it.version);
             put_u64(&mut body, it.stream);
             put_u64(&mut body, it.step as u64);
@@ -142,7 +145,7 @@ impl Persistence {
         if o == 0 || o > 1 << 16 || a == 0 || a > 64 || cap == 0 {
             return Err(format!("implausible dimensions obs {o} act {a} capacity {cap}"));
         }
-        let item_bytes = (2 * o + 2 * a + 2) as u64 * 4 + 2 + 24;
+        let item_bytes = (2 * o + 3 * a + 2) as u64 * 4 + 3 + 24;
         if cap.saturating_mul(item_bytes) > MAX_TABLE_BYTES {
             return Err(format!("a table of {cap} items of {item_bytes} bytes is beyond the {MAX_TABLE_BYTES}-byte limit"));
         }
@@ -154,16 +157,20 @@ impl Persistence {
             return Err(format!("{n} items declared, {} bytes left", c.left()));
         }
         let mut table = Table::new(o, a, cap as usize, fifo);
-        let (mut ob, mut nb, mut ab, mut pb, mut rb) = (vec![], vec![], vec![], vec![], vec![]);
+        let (mut ob, mut nb, mut ab, mut pb, mut lb, mut rb) = (vec![], vec![], vec![], vec![], vec![], vec![]);
         for _ in 0..n {
             c.f32s(o, &mut ob)?;
             c.f32s(o, &mut nb)?;
             c.f32s(a, &mut ab)?;
             c.f32s(a, &mut pb)?;
+            c.f32s(a, &mut lb)?;
             c.f32s(2, &mut rb)?;
-            let flags = c.take(2)?;
+            let flags = c.take(3)?;
+            if !(1..=navrl_proto::MAX_HORIZON).contains(&flags[2]) {
+                return Err(format!("an item's horizon is {}, must be 1..={}", flags[2], navrl_proto::MAX_HORIZON));
+            }
             let (version, stream, step) = (c.u64()?, c.u64()?, c.u64()? as u32);
-            table.push(&Item { obs: &ob, next_obs: &nb, action: &ab, prev_action: &pb, reward: rb[0], done: flags[0], truncated: flags[1], logp: rb[1], version, stream, step });
+            table.push(&Item { obs: &ob, next_obs: &nb, action: &ab, prev_action: &pb, reward: rb[0], done: flags[0], truncated: flags[1], logp: rb[1], version, stream, step, horizon: flags[2], last_action: &lb });
         }
         table.inserted = inserted;
         table.sampled = sampled;

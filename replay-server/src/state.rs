@@ -645,7 +645,15 @@ mod tests {
             done: vec![0; n],
             truncated: vec![0; n],
             logp: F32s::default(),
+            ..Default::default()
         }
+    }
+
+    /// `b` as n-step transitions: horizons 1..=4 and last actions of their own.
+    fn n_step(mut b: TransitionBatch) -> TransitionBatch {
+        b.horizon = b.seq.iter().map(|s| (s % 4 + 1) as u8).collect();
+        b.last_action = F32s((0..2 * b.len()).map(|i| -(i as f32) * 0.5).collect());
+        b
     }
 
     fn cfg(dir: Option<PathBuf>) -> ReplayConfig {
@@ -731,16 +739,18 @@ mod tests {
         let items = |s: &ReplayState| (0..s.table.len()).map(|i| format!("{:?}", s.table.item(i))).collect::<Vec<_>>();
         let before = {
             let (mut s, _) = ReplayState::open(c.clone(), D, 1).unwrap();
-            s.offer(None, &encode(&batch("a", 0, 0..20)));
+            s.offer(None, &encode(&n_step(batch("a", 0, 0..20))));
             let (g, body) = s.snapshot_body().unwrap();
             Persistence::write_snapshot(dir.path(), g, &body).unwrap();
-            s.offer(None, &encode(&batch("a", 0, 20..30)));
+            s.offer(None, &encode(&n_step(batch("a", 0, 20..30))));
             s.offer(None, &encode(&batch("b", 1, 0..5)));
             s.sync().unwrap();
             items(&s)
         };
         let (s, report) = ReplayState::open(c.clone(), D, 1).unwrap();
         assert_eq!(items(&s), before, "{report:?}");
+        assert_eq!((s.table.item(7).horizon, s.table.item(27).horizon, s.table.item(32).horizon), (4, 4, 1), "horizons from the snapshot and the log");
+        assert_eq!(s.table.item(7).last_action, &[-7.0, -7.5]);
         assert_eq!((report.snapshot_items, report.log_records), (20, 2));
         assert!(report.problems.is_empty());
         drop(s);

@@ -34,6 +34,8 @@ pub struct Table {
     version: Vec<u64>,
     stream: Vec<u64>,
     step: Vec<u32>,
+    horizon: Vec<u8>,
+    last_action: Vec<f32>,
 }
 
 /// One item in and out of snapshots.
@@ -50,6 +52,10 @@ pub struct Item<'a> {
     pub version: u64,
     pub stream: u64,
     pub step: u32,
+    /// Environment steps the transition spans (n-step returns; 1 in the paper).
+    pub horizon: u8,
+    /// The action just before `next_obs`.
+    pub last_action: &'a [f32],
 }
 
 impl Table {
@@ -76,6 +82,8 @@ impl Table {
             version: vec![0; c],
             stream: vec![0; c],
             step: vec![0; c],
+            horizon: vec![1; c],
+            last_action: vec![0.0; c * act_dim],
         }
     }
 
@@ -111,6 +119,8 @@ impl Table {
             version: b.policy_version[k],
             stream,
             step: b.step[k],
+            horizon: b.horizon.get(k).copied().unwrap_or(1),
+            last_action: if b.last_action.is_empty() { &b.action.0[k * a..(k + 1) * a] } else { &b.last_action.0[k * a..(k + 1) * a] },
         };
         self.push(&item);
     }
@@ -128,6 +138,8 @@ impl Table {
         self.version[i] = it.version;
         self.stream[i] = it.stream;
         self.step[i] = it.step;
+        self.horizon[i] = it.horizon;
+        self.last_action[i * a..(i + 1) * a].copy_from_slice(it.last_action);
         self.head = (self.head + 1) % self.capacity;
         if self.len < self.capacity {
             self.len += 1;
@@ -159,6 +171,8 @@ impl Table {
             version: self.version[s],
             stream: self.stream[s],
             step: self.step[s],
+            horizon: self.horizon[s],
+            last_action: &self.last_action[s * a..(s + 1) * a],
         }
     }
 
@@ -180,6 +194,8 @@ impl Table {
             policy_version: Vec::with_capacity(n),
             stream: Vec::with_capacity(n),
             step: Vec::with_capacity(n),
+            horizon: Vec::with_capacity(n),
+            last_action: F32s(Vec::with_capacity(n * a)),
         }
     }
 
@@ -198,6 +214,8 @@ impl Table {
         out.policy_version.push(self.version[s]);
         out.stream.push(self.stream[s]);
         out.step.push(self.step[s]);
+        out.horizon.push(self.horizon[s]);
+        out.last_action.0.extend_from_slice(&self.last_action[s * a..(s + 1) * a]);
     }
 
     /// `n` items drawn uniformly with replacement.
@@ -254,6 +272,7 @@ mod tests {
             done: vec![0; n],
             truncated: vec![0; n],
             logp: F32s::default(),
+            ..Default::default()
         }
     }
 

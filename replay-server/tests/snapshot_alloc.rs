@@ -69,6 +69,7 @@ fn batch(seqs: std::ops::Range<u64>) -> TransitionBatch {
         done: vec![0; n],
         truncated: vec![0; n],
         logp: F32s::default(),
+        ..Default::default()
     }
 }
 

@@ -44,11 +44,28 @@ pub struct RolloutConfig {
     pub pool: PoolConfig,
     /// Training episodes' dynamics drawn from ranges (off by default, as in the paper).
     pub randomise: Randomise,
+    /// n-step returns, from `ddpg.n_step` and `ddpg.gamma` (not a key of its own).
+    #[serde(skip)]
+    pub returns: Returns,
+}
+
+/// How many environment steps one transition spans, and the discount that sums
+/// their rewards (the learner's gamma).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Returns {
+    pub n_step: u8,
+    pub gamma: f64,
+}
+
+impl Default for Returns {
+    fn default() -> Self {
+        Returns { n_step: 1, gamma: 0.99 }
+    }
 }
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default() }
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), returns: Returns::default() }
     }
 }
 
@@ -84,6 +101,20 @@ pub struct RolloutCut {
     pub env_steps: u64,
     pub next_seq: u64,
     pub episodes: u64,
+    /// Steps of each environment whose n-step return is still open.
+    #[serde(default)]
+    pub open: Vec<VecDeque<OpenStep>>,
+}
+
+/// A step whose transition waits for the rest of its n-step return.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OpenStep {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    prev_action: Vec<f32>,
+    reward: f32,
+    version: u64,
+    step: u32,
 }
 
 pub struct Rollout {
@@ -117,6 +148,8 @@ pub struct Rollout {
     acts: Vec<f32>,
     logp: Vec<f32>,
     reset_idx: Vec<usize>,
+    /// Per environment, the steps of its open n-step returns, oldest first.
+    open: Vec<VecDeque<OpenStep>>,
 }
 
 impl Rollout {
@@ -153,6 +186,7 @@ impl Rollout {
             acts: vec![0.0; m * ad],
             logp: vec![0.0; m],
             reset_idx: Vec::new(),
+            open: vec![VecDeque::new(); m],
             envs,
             cfg,
         };
@@ -241,21 +275,33 @@ impl Rollout {
             raw_state(&self.obs_cfg, &inp, &mut self.raw);
             let next = &mut self.next;
             self.stacks[i].push(&self.raw, next);
-            out.seq.push(self.next_seq);
-            self.next_seq += 1;
-            out.policy_version.push(version);
-            out.env_slot.push(i as u32);
-            out.step.push(self.step_in_episode[i]);
-            out.obs.0.extend_from_slice(&self.obs[i * zd..(i + 1) * zd]);
-            out.next_obs.0.extend_from_slice(next);
-            out.action.0.extend_from_slice(&self.acts[i * ad..(i + 1) * ad]);
-            out.prev_action.0.extend_from_slice(&self.prev[i * ad..(i + 1) * ad]);
-            out.reward.0.push(r.reward);
             let terminal = matches!(r.outcome, Some(navrl_sim::Outcome::Success | navrl_sim::Outcome::Collision));
-            out.done.push(terminal as u8);
-            out.truncated.push(matches!(r.outcome, Some(navrl_sim::Outcome::Timeout)) as u8);
-            if ppo {
-                out.logp.0.push(self.logp[i]);
+            let timeout = matches!(r.outcome, Some(navrl_sim::Outcome::Timeout));
+            if self.cfg.returns.n_step <= 1 {
+                out.seq.push(self.next_seq);
+                self.next_seq += 1;
+                out.policy_version.push(version);
+                out.env_slot.push(i as u32);
+                out.step.push(self.step_in_episode[i]);
+                out.obs.0.extend_from_slice(&self.obs[i * zd..(i + 1) * zd]);
+                out.next_obs.0.extend_from_slice(next);
+                out.action.0.extend_from_slice(&self.acts[i * ad..(i + 1) * ad]);
+                out.prev_action.0.extend_from_slice(&self.prev[i * ad..(i + 1) * ad]);
+                out.reward.0.push(r.reward);
+                out.done.push(terminal as u8);
+                out.truncated.push(timeout as u8);
+                if ppo {
+                    out.logp.0.push(self.logp[i]);
+                }
+            } else {
+                let (a, p) = (&self.acts[i * ad..(i + 1) * ad], &self.prev[i * ad..(i + 1) * ad]);
+                self.open[i].push_back(OpenStep { obs: self.obs[i * zd..(i + 1) * zd].to_vec(), action: a.to_vec(), prev_action: p.to_vec(), reward: r.reward, version, step: self.step_in_episode[i] });
+                if terminal || timeout {
+                    let n = self.open[i].len();
+                    emit_open(&mut self.open[i], n, self.cfg.returns.gamma, i, next, (terminal, timeout), &mut self.next_seq, out);
+                } else if self.open[i].len() >= usize::from(self.cfg.returns.n_step) {
+                    emit_open(&mut self.open[i], 1, self.cfg.returns.gamma, i, next, (false, false), &mut self.next_seq, out);
+                }
             }
             self.obs[i * zd..(i + 1) * zd].copy_from_slice(next);
             // The env clips; what it applied (`applied`) is the next step's previous action.
@@ -282,6 +328,19 @@ impl Rollout {
         self.reset_idx = idx;
     }
 
+    /// Closes every open n-step return at the current state (each spans the steps it
+    /// has, bootstrapped from there): a lockstep round ends with all of its steps
+    /// published, and a stopping worker loses none.
+    pub fn flush(&mut self, out: &mut TransitionBatch) {
+        let zd = self.zd;
+        for i in 0..self.open.len() {
+            let n = self.open[i].len();
+            if n > 0 {
+                emit_open(&mut self.open[i], n, self.cfg.returns.gamma, i, &self.obs[i * zd..(i + 1) * zd], (false, false), &mut self.next_seq, out);
+            }
+        }
+    }
+
     /// Everything this rollout would need to go on exactly as it would have: the
     /// pool and each environment's episode (rebuilt by replaying it), observation
     /// stacks, noise, RNG and counters. Not the policy (a lockstep round's weights
@@ -302,13 +361,14 @@ impl Rollout {
             env_steps: self.env_steps,
             next_seq: self.next_seq,
             episodes: self.episodes,
+            open: self.open.clone(),
         })
     }
 
     /// Continues from `cut`, taken of a rollout built with the same configuration.
     pub fn restore(&mut self, cut: RolloutCut) -> Result<(), String> {
         let m = self.envs.len();
-        let sizes = [(cut.stacks.len(), m), (cut.noise.len(), m), (cut.obs.len(), m * self.zd), (cut.prev.len(), m * self.ad), (cut.step_in_episode.len(), m)];
+        let sizes = [(cut.stacks.len(), m), (cut.noise.len(), m), (cut.obs.len(), m * self.zd), (cut.prev.len(), m * self.ad), (cut.step_in_episode.len(), m), (if cut.open.is_empty() { m } else { cut.open.len() }, m)];
         if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) {
             return Err(format!("the cut of worker `{}` ({} environments) does not fit worker `{}` with {m}", cut.worker, cut.envs.len(), self.worker));
         }
@@ -323,6 +383,7 @@ impl Rollout {
         self.env_steps = cut.env_steps;
         self.next_seq = cut.next_seq;
         self.episodes = cut.episodes;
+        self.open = if cut.open.is_empty() { vec![VecDeque::new(); m] } else { cut.open };
         // Recent episodes only feed the progress stats; they start again.
         self.recent.clear();
         self.finished.clear();
@@ -332,6 +393,32 @@ impl Rollout {
     /// An empty batch with this worker's origin filled in.
     pub fn empty_batch(&self) -> TransitionBatch {
         TransitionBatch { worker: self.worker.clone(), epoch: self.epoch, obs_dim: self.zd as u32, act_dim: self.ad as u32, ..Default::default() }
+    }
+}
+
+/// Publishes the `k` oldest of an environment's open steps, each as one transition
+/// to `next`: its reward the discounted sum of its own and the later open steps'
+/// rewards, its horizon their count, and `next`'s previous action the newest step's.
+#[allow(clippy::too_many_arguments)]
+fn emit_open(open: &mut VecDeque<OpenStep>, k: usize, gamma: f64, slot: usize, next: &[f32], (done, truncated): (bool, bool), next_seq: &mut u64, out: &mut TransitionBatch) {
+    let last = open.back().map(|s| s.action.clone()).unwrap_or_default();
+    for _ in 0..k.min(open.len()) {
+        let ret = open.iter().rev().fold(0.0f64, |acc, s| f64::from(s.reward) + gamma * acc);
+        let s = open.pop_front().expect("k is at most the open steps");
+        out.seq.push(*next_seq);
+        *next_seq += 1;
+        out.policy_version.push(s.version);
+        out.env_slot.push(slot as u32);
+        out.step.push(s.step);
+        out.obs.0.extend_from_slice(&s.obs);
+        out.next_obs.0.extend_from_slice(next);
+        out.action.0.extend_from_slice(&s.action);
+        out.prev_action.0.extend_from_slice(&s.prev_action);
+        out.reward.0.push(ret as f32);
+        out.done.push(done as u8);
+        out.truncated.push(truncated as u8);
+        out.horizon.push((open.len() + 1) as u8);
+        out.last_action.0.extend_from_slice(&last);
     }
 }
 
@@ -382,10 +469,11 @@ mod tests {
 
     #[test]
     fn a_restored_rollout_continues_exactly_as_the_original() {
-        for variant in [Variant::Full, Variant::Ppo] {
+        for (variant, n_step) in [(Variant::Full, 1), (Variant::Ppo, 1), (Variant::Full, 3)] {
             let arch = small(variant);
             // A pool that grows and replaces layouts, episodes that end and restart.
-            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, ..Default::default() };
+            let returns = Returns { n_step, gamma: 0.9 };
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns, ..Default::default() };
             let make = || Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 9, 7, 0, 1).unwrap();
             let mut a = make();
             a.set_policy(policy(&arch, 1));
@@ -410,9 +498,88 @@ mod tests {
                 a.step(&mut ba);
                 b.step(&mut bb);
             }
+            if n_step > 1 {
+                assert!(cut.open.iter().any(|o| !o.is_empty()), "the cut holds open n-step returns");
+            }
             assert_eq!(encode(&ba), encode(&bb), "{variant:?}: the same transitions, bit for bit");
             assert_eq!((a.env_steps, a.episodes, a.next_seq), (b.env_steps, b.episodes, b.next_seq));
         }
+    }
+
+    /// The same seed with 1-step and 3-step returns drives the same episodes (the
+    /// returns draw no random numbers), so every 3-step transition can be checked
+    /// against the 1-step ones it sums.
+    #[test]
+    fn n_step_transitions_sum_the_one_step_rewards() {
+        let arch = small(Variant::Full);
+        let gamma = 0.9;
+        let make = |n_step| {
+            let cfg = RolloutConfig { envs: 4, warmup_steps: 50, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns: Returns { n_step, gamma }, ..Default::default() };
+            let mut r = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 5, 0, 1).unwrap();
+            r.set_policy(policy(&arch, 1));
+            r
+        };
+        let (mut one, mut three) = (make(1), make(3));
+        let (mut a, mut b) = (one.empty_batch(), three.empty_batch());
+        for _ in 0..700 {
+            one.step(&mut a);
+            three.step(&mut b);
+        }
+        three.flush(&mut b);
+        assert!(one.episodes >= 4, "episodes ended: {}", one.episodes);
+        check(&arch, &b);
+        assert_eq!(b.len(), a.len(), "every step is published once");
+        assert!(b.seq.windows(2).all(|w| w[1] > w[0]));
+        let zd = arch.zdim();
+        // Episodes restart at step 0 in the same slot: a step's transition is the next one
+        // of its (slot, step) in seq order.
+        let mut by_key: std::collections::HashMap<(u32, u32), Vec<usize>> = Default::default();
+        for k in 0..a.len() {
+            by_key.entry((a.env_slot[k], a.step[k])).or_default().push(k);
+        }
+        let mut used: std::collections::HashMap<(u32, u32), usize> = Default::default();
+        let (mut horizons, mut ends) = ([0usize; 4], 0);
+        let mut one_of = |slot: u32, step: u32| {
+            let u = used.entry((slot, step)).or_default();
+            let k = by_key[&(slot, step)][*u];
+            *u += 1;
+            k
+        };
+        for k in 0..b.len() {
+            let (slot, h) = (b.env_slot[k], b.horizon[k] as usize);
+            assert!((1..=3).contains(&h), "horizon {h}");
+            horizons[h] += 1;
+            let first = one_of(slot, b.step[k]);
+            // The steps it spans: this one and the next h - 1 of the same episode.
+            let mut ks = vec![first];
+            for _ in 1..h {
+                let prev = *ks.last().unwrap();
+                let next = (prev + 1..a.len()).find(|&j| a.env_slot[j] == slot).expect("the later step is there");
+                assert_eq!(a.step[next], a.step[prev] + 1, "the horizon stays in one episode");
+                ks.push(next);
+            }
+            let last = *ks.last().unwrap();
+            let want: f64 = ks.iter().rev().fold(0.0, |acc, &j| f64::from(a.reward.0[j]) + gamma * acc);
+            assert_eq!(b.reward.0[k], want as f32, "transition {k}: the discounted sum");
+            assert_eq!(&b.obs.0[k * zd..(k + 1) * zd], &a.obs.0[first * zd..(first + 1) * zd]);
+            assert_eq!(&b.action.0[2 * k..2 * k + 2], &a.action.0[2 * first..2 * first + 2]);
+            assert_eq!(&b.prev_action.0[2 * k..2 * k + 2], &a.prev_action.0[2 * first..2 * first + 2]);
+            assert_eq!(&b.next_obs.0[k * zd..(k + 1) * zd], &a.next_obs.0[last * zd..(last + 1) * zd], "transition {k}: the state after its last step");
+            assert_eq!(&b.last_action.0[2 * k..2 * k + 2], &a.action.0[2 * last..2 * last + 2]);
+            assert_eq!((b.done[k], b.truncated[k]), (a.done[last], a.truncated[last]), "transition {k}: the end of its last step");
+            if h < 3 && a.done[last] + a.truncated[last] > 0 {
+                ends += 1;
+            }
+        }
+        assert!(horizons[3] > horizons[1] && horizons[1] > 0 && horizons[2] > 0, "horizons {horizons:?}");
+        assert!(ends > 0, "episode ends shorten the horizon");
+    }
+
+    #[test]
+    fn the_longest_n_step_fits_the_wire() {
+        let cfg = navrl_policy::ddpg::DdpgConfig { n_step: navrl_proto::MAX_HORIZON, ..Default::default() };
+        assert_eq!(cfg.validate(), Ok(()));
+        assert_eq!(navrl_policy::ddpg::MAX_N_STEP, navrl_proto::MAX_HORIZON);
     }
 
     #[test]

@@ -454,6 +454,9 @@ fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut poli
         ctl.return_bits.store(ret.to_bits() as u64, Ordering::Relaxed);
         let _ = rollout.drain_finished();
         let round_end = per_round > 0 && round_steps >= per_round;
+        if round_end {
+            rollout.flush(&mut batch);
+        }
         if batch.len() >= cfg.publish_every || round_end {
             round_steps = if round_end { 0 } else { round_steps };
             let full = std::mem::replace(&mut batch, rollout.empty_batch());
@@ -468,6 +471,7 @@ fn env_loop(mut rollout: Rollout, cfg: WorkerConfig, ctl: Arc<Control>, mut poli
             }
         }
     }
+    rollout.flush(&mut batch);
     if !batch.is_empty() {
         let _ = out.blocking_send(batch);
     }

@@ -111,7 +111,7 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     let dims = Dims { obs_dim: navrl_policy::Arch::default().zdim(), act_dim: 2 };
     let batch = |id: &str| {
         let (o, ad) = (dims.obs_dim, dims.act_dim);
-        encode(&TransitionBatch { worker: id.into(), epoch: 7, floor: 0, obs_dim: o as u32, act_dim: ad as u32, seq: vec![0], policy_version: vec![0], env_slot: vec![0], step: vec![0], obs: F32s(vec![0.5; o]), next_obs: F32s(vec![0.5; o]), action: F32s(vec![0.0; ad]), prev_action: F32s(vec![0.0; ad]), reward: F32s(vec![0.0]), done: vec![0], truncated: vec![0], logp: F32s::default() })
+        encode(&TransitionBatch { worker: id.into(), epoch: 7, floor: 0, obs_dim: o as u32, act_dim: ad as u32, seq: vec![0], policy_version: vec![0], env_slot: vec![0], step: vec![0], obs: F32s(vec![0.5; o]), next_obs: F32s(vec![0.5; o]), action: F32s(vec![0.0; ad]), prev_action: F32s(vec![0.0; ad]), reward: F32s(vec![0.0]), done: vec![0], truncated: vec![0], logp: F32s::default(), ..Default::default() })
     };
     put(&worker, keys.transitions(&oc.0), batch(&oc.0))?;
     put(&worker, keys.transitions(&wc.0), batch(&wc.0))?;

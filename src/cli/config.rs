@@ -137,6 +137,16 @@ impl NavrlConfig {
         Ok(())
     }
 
+    /// The workers' rollout settings, with the n-step returns of `ddpg` (PPO's
+    /// transitions are single steps: GAE does its own returns).
+    pub fn worker_rollout(&self) -> RolloutConfig {
+        let mut r = self.rollout.clone();
+        if !self.arch.variant.is_ppo() {
+            r.returns = navrl_worker::rollout::Returns { n_step: self.ddpg.n_step, gamma: self.ddpg.gamma };
+        }
+        r
+    }
+
     /// Switches the defaults that differ between DDPG and PPO.
     pub fn for_variant(mut self) -> Self {
         if self.arch.variant.is_ppo() {

@@ -175,7 +175,7 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
     let trust = cfg.net.trust()?;
     runtime()?.block_on(async move {
         let s = open_session(&cfg.net).await?;
-        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.rollout.clone(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, shutdown_signal()).await?;
+        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.worker_rollout(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, shutdown_signal()).await?;
         println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
         close_session(s).await;
         Ok(())

@@ -283,7 +283,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             let id = worker_ids[w].clone();
             let wcfg = navrl_worker::WorkerConfig { restore: worker_restore[w].clone(), ..cfg.worker.clone() };
             let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ ((w as u64) << 32) ^ if cfg.run.lockstep { 0 } else { epoch });
-            workers.push(tokio::spawn(navrl_worker::run(s, wcfg, cfg.rollout.clone(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), trust.clone(), async move {
+            workers.push(tokio::spawn(navrl_worker::run(s, wcfg, cfg.worker_rollout(), cfg.env.clone(), arch.clone(), keys.clone(), id, epoch, seed, (w as u64, cfg.run.workers as u64), trust.clone(), async move {
                 let _ = rx.await;
             })));
         }

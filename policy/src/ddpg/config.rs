@@ -52,13 +52,19 @@ pub struct DdpgConfig {
     /// Polyak average (targets and the deployed one) step on one update in this many;
     /// the critics (and encoder) on every update. 1 is the paper's DDPG.
     pub policy_delay: u32,
+    /// Environment steps per transition: the workers sum this many discounted rewards
+    /// and the TD target bootstraps gamma^n ahead (n-step returns; 1: eq. 6).
+    pub n_step: u8,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 1 }
     }
 }
+
+/// Longest n-step return: the wire's `MAX_HORIZON` (the worker's tests hold them equal).
+pub const MAX_N_STEP: u8 = 16;
 
 impl DdpgConfig {
     /// Every value the update relies on, checked once where a config enters (a config
@@ -89,6 +95,9 @@ impl DdpgConfig {
         if !(1..=1000).contains(&self.policy_delay) {
             return Err(format!("`ddpg.policy_delay` must be in 1..=1000, got {}", self.policy_delay));
         }
+        if !(1..=MAX_N_STEP).contains(&self.n_step) {
+            return Err(format!("`ddpg.n_step` must be in 1..={MAX_N_STEP}, got {}", self.n_step));
+        }
         Ok(())
     }
 }
@@ -107,6 +116,8 @@ mod tests {
             (DdpgConfig { grad_clip: Some(0.0), ..Default::default() }, "ddpg.grad_clip"),
             (DdpgConfig { batch: 0, ..Default::default() }, "ddpg.batch"),
             (DdpgConfig { policy_delay: 0, ..Default::default() }, "ddpg.policy_delay"),
+            (DdpgConfig { n_step: 0, ..Default::default() }, "ddpg.n_step"),
+            (DdpgConfig { n_step: MAX_N_STEP + 1, ..Default::default() }, "ddpg.n_step"),
         ];
         for (c, key) in bad {
             let e = c.validate().unwrap_err();

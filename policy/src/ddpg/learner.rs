@@ -70,7 +70,11 @@ pub struct Ddpg<T: Real> {
     aprev: DMatrix<T>,
     act: DMatrix<T>,
     reward: Vec<T>,
-    notdone: Vec<T>,
+    /// gamma^horizon (1 - done): what the target critic's value is weighed by.
+    bootstrap: Vec<T>,
+    /// The action before each next state (n-step returns); empty: `act`.
+    alast: DMatrix<T>,
+    has_last: bool,
     z: DMatrix<T>,
     y: DMatrix<T>,
     dq: DMatrix<T>,
@@ -113,7 +117,9 @@ impl<T: Real> Ddpg<T> {
             aprev: e(),
             act: e(),
             reward: vec![],
-            notdone: vec![],
+            bootstrap: vec![],
+            alast: e(),
+            has_last: false,
             z: e(),
             y: e(),
             dq: e(),
@@ -193,7 +199,20 @@ impl<T: Real> Ddpg<T> {
             }
         }
         self.reward = b.reward.iter().map(|r| T::of_f32(*r)).collect();
-        self.notdone = b.done.iter().map(|d| T::one() - T::of_f32(*d)).collect();
+        self.has_last = !b.last_action.is_empty();
+        if self.has_last {
+            ensure(&mut self.alast, ad, n);
+            for (d, s) in self.alast.as_mut_slice().iter_mut().zip(&b.last_action) {
+                *d = T::of_f32(*s);
+            }
+        }
+        let gamma = self.cfg.gamma;
+        self.bootstrap = (0..n)
+            .map(|k| {
+                let h = b.horizon.get(k).map_or(1, |h| i32::from(*h));
+                T::f(gamma.powi(h)) * (T::one() - T::of_f32(b.done[k]))
+            })
+            .collect();
     }
 
     /// One full update on a batch: critic (and encoder), then actor, then targets.
@@ -219,14 +238,15 @@ impl<T: Real> Ddpg<T> {
         st
     }
 
-    /// TD targets y = r + gamma (1 - done) Q'(z'^, mu'(z'^)) (eq. 6), z'^ from the
-    /// target encoder with a_t as the next step's previous action. With
+    /// TD targets y = r + gamma^h (1 - done) Q'(z'^, mu'(z'^)) (eq. 6, where h = 1; h
+    /// steps with n-step returns), z'^ from the target encoder with the action before
+    /// z' as its previous action (a_t when h = 1). With
     /// `target_noise` the target action carries clipped noise; with `twin_critic` Q'
     /// is the smaller of the two target critics.
     fn targets(&mut self) -> &DMatrix<T> {
         let n = self.reward.len();
         let z2 = match &mut self.encoder_t {
-            Some(enc) => enc.forward(&self.e2, &self.act),
+            Some(enc) => enc.forward(&self.e2, if self.has_last { &self.alast } else { &self.act }),
             None => &self.e2,
         };
         let mu2 = self.actor_t.forward(z2);
@@ -244,7 +264,6 @@ impl<T: Real> Ddpg<T> {
         }
         let q2 = self.critic_t.forward(z2, &self.a2);
         ensure(&mut self.y, 1, n);
-        let g = T::f(self.cfg.gamma);
         for k in 0..n {
             self.y[k] = q2[k];
         }
@@ -257,7 +276,7 @@ impl<T: Real> Ddpg<T> {
             }
         }
         for k in 0..n {
-            self.y[k] = self.reward[k] + g * self.notdone[k] * self.y[k];
+            self.y[k] = self.reward[k] + self.bootstrap[k] * self.y[k];
         }
         &self.y
     }
@@ -606,6 +625,35 @@ mod tests {
         let moved = (&noisy.a2 - &clean.a2).abs().max();
         assert!(moved > 0.0 && moved <= 0.05 + 1e-12, "{moved}");
         assert!(noisy.a2.iter().all(|a| a.abs() <= 1.0));
+    }
+
+    /// A transition of horizon h bootstraps as a one-step one would with gamma^h, with
+    /// the action before its next state beside that state in the target encoder.
+    #[test]
+    fn a_horizon_bootstraps_gamma_to_its_power_from_the_last_action() {
+        let arch = small(Variant::Full);
+        let n = 60;
+        let mut b = batch(&arch, n, 4);
+        b.horizon = (0..n).map(|k| (k % 3 + 1) as u8).collect();
+        b.last_action = batch(&arch, n, 5).action;
+        let cfg = |gamma| DdpgConfig { gamma, target_noise: 0.0, ..Default::default() };
+        let mut d = Ddpg::<f64>::new(arch.clone(), cfg(0.9), 3);
+        d.load_batch(&b);
+        let y = d.targets().clone();
+        let one_step = Batch { action: b.last_action.clone(), horizon: vec![], last_action: vec![], ..b.clone() };
+        for h in 1..=3 {
+            let mut e = Ddpg::<f64>::new(arch.clone(), cfg(0.9f64.powi(h)), 3);
+            e.load_batch(&one_step);
+            let want = e.targets().clone();
+            for k in (0..n).filter(|k| k % 3 + 1 == h as usize) {
+                assert_eq!(y[k], want[k], "transition {k}, horizon {h}");
+            }
+        }
+        // And a horizon changes the target at all: the one-step reading of the batch differs.
+        let mut f = Ddpg::<f64>::new(arch.clone(), cfg(0.9), 3);
+        f.load_batch(&Batch { horizon: vec![], ..b.clone() });
+        let flat = f.targets().clone();
+        assert!((0..n).filter(|k| k % 3 > 0 && b.done[*k] == 0.0).all(|k| flat[k] != y[k]));
     }
 
     #[test]

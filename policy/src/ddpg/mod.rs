@@ -8,6 +8,6 @@
 pub mod config;
 pub mod learner;
 
-pub use config::DdpgConfig;
+pub use config::{DdpgConfig, MAX_N_STEP};
 pub use learner::{Ddpg, UpdateStats};
 pub mod persist;

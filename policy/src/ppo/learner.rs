@@ -290,6 +290,7 @@ mod tests {
             logp: v(n, 1.0).into_iter().map(|x| x - 1.0).collect(),
             stream: (0..n as u64).map(|k| k % 2).collect(),
             seq: (0..n as u64).map(|k| k / 2).collect(),
+            ..Default::default()
         }
     }
 

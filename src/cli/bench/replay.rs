@@ -90,6 +90,7 @@ pub async fn run(b: ReplayBench) -> Result<()> {
         done: vec![0; n],
         truncated: vec![0; n],
         logp: F32s::default(),
+        ..Default::default()
     };
     let message_bytes = encode(&batch).len();
     let mut rates = vec![];

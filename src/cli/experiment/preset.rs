@@ -66,7 +66,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 12] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "default", "tiny"];
+const PRESETS: [&str; 13] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -160,6 +160,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // workers share the CPU, so each transition replayed 4 times instead of 8 buys
         // more, fresher data (and more of the rare contacts) for fewer updates.
         "ratio" => vec![full(), departure("spi-4", "each transition replayed 4 times on average, not 8 (replay.limiter.samples_per_insert)", |c| c.replay.limiter.samples_per_insert = 4.0), dwa()],
+        // Against the collisions: 3-step returns carry a contact's penalty three steps
+        // back in one update, to where the robot could still have turned (Rainbow's and
+        // D4PG's n-step returns).
+        "nstep" => vec![full(), departure("nstep-3", "3-step returns: the workers sum 3 discounted rewards and the target bootstraps gamma^3 ahead (ddpg.n_step, 1 by default)", |c| c.ddpg.n_step = 3), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.

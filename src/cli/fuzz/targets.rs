@@ -94,6 +94,7 @@ fn batch(worker: &str, epoch: u64, first: u64, n: usize) -> TransitionBatch {
         done: vec![0; n],
         truncated: vec![0; n],
         logp: F32s::default(),
+        ..Default::default()
     }
 }
 
@@ -104,7 +105,7 @@ fn frame() -> SensorFrame {
 fn wire_seeds() -> Vec<Vec<u8>> {
     let n = 2;
     let v = |k: usize| F32s(vec![0.5; k]);
-    let sample = SampleBatch { obs_dim: D.obs_dim as u32, act_dim: 2, table_size: 9, inserted: 9, obs: v(n * D.obs_dim), next_obs: v(n * D.obs_dim), action: v(2 * n), prev_action: v(2 * n), reward: v(n), done: vec![0; n], truncated: vec![0; n], logp: F32s::default(), policy_version: vec![1; n], stream: vec![3; n], step: vec![0; n] };
+    let sample = SampleBatch { obs_dim: D.obs_dim as u32, act_dim: 2, table_size: 9, inserted: 9, obs: v(n * D.obs_dim), next_obs: v(n * D.obs_dim), action: v(2 * n), prev_action: v(2 * n), reward: v(n), done: vec![0; n], truncated: vec![0; n], logp: F32s::default(), policy_version: vec![1; n], stream: vec![3; n], step: vec![0; n], ..Default::default() };
     let mut replay = navrl_proto::ReplayStats { size: 4, inserted: 4, accepting: true, ..Default::default() };
     replay.origins.push(navrl_proto::OriginStats { worker: "w1".into(), epoch: 1, watermark: 4, inserted: 4, ..Default::default() });
     replay.rejected.push(("malformed".into(), 2));
