@@ -1,8 +1,9 @@
 //! The embedded lockstep mode with a fixed seed reproduces a run bit for bit: two
 //! runs, two workers each, same seed, byte-identical final weights; another seed
 //! gives other weights. A lockstep run killed with SIGKILL and resumed from its last
-//! cut ends with the same bytes as one never interrupted, DDPG and PPO alike, and from
-//! the cut before when the newest one's replay table is damaged.
+//! cut ends with the same bytes as one never interrupted, DDPG (with one-step and with
+//! 3-step returns) and PPO alike, and from the cut before when the newest one's replay
+//! table is damaged.
 
 mod util;
 
@@ -13,7 +14,11 @@ use util::{navrl, write_config, Proc};
 const CUTS: &str = "[run]\nlockstep_cut_every = 2\n[ppo]\nrollout = 256\n";
 
 fn train(dir: &Path, name: &str, seed: &str, updates: u64, variant: &str) -> std::process::Command {
-    let cfg = write_config(dir, CUTS);
+    train_with(dir, name, seed, updates, variant, CUTS)
+}
+
+fn train_with(dir: &Path, name: &str, seed: &str, updates: u64, variant: &str, config: &str) -> std::process::Command {
+    let cfg = write_config(dir, config);
     let mut c = navrl();
     c.args(["train", "--quiet", "--lockstep", "--workers", "2", "--minutes", "0", "--final-eval-scenarios", "0", "--variant", variant, "--seed", seed, "--name", name]);
     c.arg("--max-updates").arg(updates.to_string()).arg("--config").arg(&cfg).arg("--runs-dir").arg(dir);
@@ -56,8 +61,13 @@ fn complete_cut(run: &Path) -> Option<u64> {
 /// With `damage`, the newest cut's replay snapshot has one byte flipped before the
 /// resume, which must then continue from the cut before it.
 fn killed_and_resumed(variant: &str, updates: u64, per_round: u64, damage: bool) {
+    killed_and_resumed_with(variant, updates, per_round, damage, CUTS);
+}
+
+fn killed_and_resumed_with(variant: &str, updates: u64, per_round: u64, damage: bool, config: &str) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
+    let train = |d: &Path, name: &str, seed: &str, updates: u64, variant: &str| train_with(d, name, seed, updates, variant, config);
     finish(Proc::start(train(d, "straight", "5", updates, variant)), "the uninterrupted run", updates);
     let straight = std::fs::read(d.join("straight").join("policy.safetensors")).unwrap();
 
@@ -85,6 +95,10 @@ fn killed_and_resumed(variant: &str, updates: u64, per_round: u64, damage: bool)
         assert!(cuts(&run).round_dir(k).is_dir(), "the cut before the damaged one is kept");
     }
     assert!((k - 1) * per_round < updates, "the cut at round {k} leaves nothing to redo");
+    let saved = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    for line in config.lines().filter(|l| l.contains('=')) {
+        assert!(saved.lines().any(|l| l.trim() == line), "the run's config has `{line}`");
+    }
 
     let mut c = navrl();
     c.args(["train", "--quiet", "--minutes", "0", "--final-eval-scenarios", "0"]).arg("--resume").arg(&run).arg("--max-updates").arg(updates.to_string());
@@ -106,6 +120,12 @@ fn a_killed_ddpg_lockstep_run_resumes_bit_for_bit() {
 #[test]
 fn a_damaged_cut_is_skipped_for_the_one_before_and_the_run_still_resumes_bit_for_bit() {
     killed_and_resumed("full", 96, 8, true);
+}
+
+#[test]
+fn a_killed_n_step_lockstep_run_resumes_bit_for_bit() {
+    // Each round closes its open returns, so a cut holds none and the rounds stay 256 transitions.
+    killed_and_resumed_with("full", 96, 8, false, &format!("{CUTS}[ddpg]\nn_step = 3\n"));
 }
 
 #[test]
