@@ -372,6 +372,10 @@ impl Rollout {
         if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) {
             return Err(format!("the cut of worker `{}` ({} environments) does not fit worker `{}` with {m}", cut.worker, cut.envs.len(), self.worker));
         }
+        let (zd, ad, n) = (self.zd, self.ad, usize::from(self.cfg.returns.n_step));
+        if let Some(i) = cut.open.iter().position(|o| o.len() >= n.max(1) || o.iter().any(|s| s.obs.len() != zd || s.action.len() != ad || s.prev_action.len() != ad)) {
+            return Err(format!("the cut's open n-step returns of environment {i} do not fit {n}-step returns of {zd} state and {ad} action values"));
+        }
         self.envs.restore(&cut.pool, &cut.envs).map_err(|e| e.to_string())?;
         self.epoch = cut.epoch;
         self.stacks = cut.stacks;
@@ -589,7 +593,12 @@ mod tests {
         let a = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
         let mut b = Rollout::new(RolloutConfig { envs: 3, ..cfg.clone() }, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
         assert!(b.restore(a.cut().unwrap()).unwrap_err().contains("does not fit"));
-        let mut c = Rollout::new(cfg, EnvConfig::default(), &arch, "w1", 1, 7, 0, 1).unwrap();
+        let mut c = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w1", 1, 7, 0, 1).unwrap();
         assert!(c.restore(a.cut().unwrap()).is_err(), "another worker's cut");
+        // Open n-step returns that a 1-step rollout cannot hold.
+        let mut d = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+        let mut cut = a.cut().unwrap();
+        cut.open[1].push_back(OpenStep { obs: vec![0.0; arch.zdim()], action: vec![0.0; 2], prev_action: vec![0.0; 2], reward: 0.0, version: 1, step: 0 });
+        assert!(d.restore(cut).unwrap_err().contains("open n-step returns of environment 1"));
     }
 }

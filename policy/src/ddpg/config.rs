@@ -53,13 +53,14 @@ pub struct DdpgConfig {
     /// the critics (and encoder) on every update. 1 is the paper's DDPG.
     pub policy_delay: u32,
     /// Environment steps per transition: the workers sum this many discounted rewards
-    /// and the TD target bootstraps gamma^n ahead (n-step returns; 1: eq. 6).
+    /// and the TD target bootstraps gamma^n ahead (n-step returns; 1: eq. 6, the
+    /// paper's; 3 by default, docs/training.md).
     pub n_step: u8,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 1 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3 }
     }
 }
 

@@ -36,12 +36,16 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
 /// The paper's replay table (Table 4), a tenth of navrl's.
 fn replay_paper() -> Row {
     departure("replay-paper", "the paper's replay table of 100,000 transitions (replay.capacity; 1,000,000 by default)", |c| c.replay.capacity = 100_000)
+}
+
+fn one_step() -> Row {
+    departure("one-step", "the paper's one-step TD target (ddpg.n_step = 1; 3 by default)", |c| c.ddpg.n_step = 1)
 }
 
 pub fn dwa() -> Row {
@@ -51,13 +55,14 @@ pub fn dwa() -> Row {
 pub fn ddpg() -> Row {
     Row {
         name: "ddpg",
-        what: "the paper's DDPG baseline: no encoder, one critic, eq. 6 exactly (no target noise), no beta correction, lambda2 = 0, acting with the online networks",
+        what: "the paper's DDPG baseline: no encoder, one critic, eq. 6 exactly (one step, no target noise), no beta correction, lambda2 = 0, acting with the online networks",
         apply: Some(|c| {
             variant(c, Variant::NoDr);
             c.arch.beta = 0.0;
             c.ddpg.lambda2 = 0.0;
             c.ddpg.twin_critic = false;
             c.ddpg.target_noise = 0.0;
+            c.ddpg.n_step = 1;
             c.ddpg.deploy_target = false;
         }),
         paper: Paper { path_length: Some(20.9), ..paper(91.9, 28.8, 0.052, 0.31) },
@@ -91,6 +96,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             departure("goal-target", "the goal features describe the final target, not the carrot (arch.obs.goal = target)", |c| c.arch.obs.goal = GoalInput::Target),
             departure("joint-encoder", "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", |c| c.ddpg.actor_trains_encoder = true),
             replay_paper(),
+            one_step(),
             departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
                 c.ddpg.twin_critic = false;
                 c.ddpg.target_noise = 0.0;
@@ -160,10 +166,9 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // workers share the CPU, so each transition replayed 4 times instead of 8 buys
         // more, fresher data (and more of the rare contacts) for fewer updates.
         "ratio" => vec![full(), departure("spi-4", "each transition replayed 4 times on average, not 8 (replay.limiter.samples_per_insert)", |c| c.replay.limiter.samples_per_insert = 4.0), dwa()],
-        // Against the collisions: 3-step returns carry a contact's penalty three steps
-        // back in one update, to where the robot could still have turned (Rainbow's and
-        // D4PG's n-step returns).
-        "nstep" => vec![full(), departure("nstep-3", "3-step returns: the workers sum 3 discounted rewards and the target bootstraps gamma^3 ahead (ddpg.n_step, 1 by default)", |c| c.ddpg.n_step = 3), dwa()],
+        // 3-step returns (the default since docs/results-nstep, where this preset's row was
+        // `nstep-3` against a one-step default) against the paper's one-step target.
+        "nstep" => vec![full(), one_step(), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
