@@ -114,6 +114,8 @@ fn killed_and_resumed_with(variant: &str, updates: u64, per_round: u64, damage: 
 #[test]
 fn a_killed_ddpg_lockstep_run_resumes_bit_for_bit() {
     // 2 workers x 4 envs x 32 steps = 256 transitions a round; 256 x 8 / 256 = 8 updates.
+    // With the default 3-step returns each round closes its open ones, so it still
+    // publishes 256 and its cut holds none.
     killed_and_resumed("full", 96, 8, false);
 }
 
@@ -123,9 +125,9 @@ fn a_damaged_cut_is_skipped_for_the_one_before_and_the_run_still_resumes_bit_for
 }
 
 #[test]
-fn a_killed_n_step_lockstep_run_resumes_bit_for_bit() {
-    // Each round closes its open returns, so a cut holds none and the rounds stay 256 transitions.
-    killed_and_resumed_with("full", 96, 8, false, &format!("{CUTS}[ddpg]\nn_step = 3\n"));
+fn a_killed_one_step_lockstep_run_resumes_bit_for_bit() {
+    // The default (above) has 3-step returns; this is the paper's one-step target.
+    killed_and_resumed_with("full", 96, 8, false, &format!("{CUTS}[ddpg]\nn_step = 1\n"));
 }
 
 #[test]
