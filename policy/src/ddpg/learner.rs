@@ -72,9 +72,8 @@ pub struct Ddpg<T: Real> {
     reward: Vec<T>,
     /// gamma^horizon (1 - done): what the target critic's value is weighed by.
     bootstrap: Vec<T>,
-    /// The action before each next state (n-step returns); empty: `act`.
+    /// The action before each next state: `act` for one step, the horizon's last for n.
     alast: DMatrix<T>,
-    has_last: bool,
     z: DMatrix<T>,
     y: DMatrix<T>,
     dq: DMatrix<T>,
@@ -119,7 +118,6 @@ impl<T: Real> Ddpg<T> {
             reward: vec![],
             bootstrap: vec![],
             alast: e(),
-            has_last: false,
             z: e(),
             y: e(),
             dq: e(),
@@ -192,20 +190,14 @@ impl<T: Real> Ddpg<T> {
                 *d = T::of_f32(*s);
             }
         }
-        for (dst, src) in [(&mut self.aprev, &b.prev_action), (&mut self.act, &b.action)] {
+        let last = if b.last_action.is_empty() { &b.action } else { &b.last_action };
+        for (dst, src) in [(&mut self.aprev, &b.prev_action), (&mut self.act, &b.action), (&mut self.alast, last)] {
             ensure(dst, ad, n);
             for (d, s) in dst.as_mut_slice().iter_mut().zip(src) {
                 *d = T::of_f32(*s);
             }
         }
         self.reward = b.reward.iter().map(|r| T::of_f32(*r)).collect();
-        self.has_last = !b.last_action.is_empty();
-        if self.has_last {
-            ensure(&mut self.alast, ad, n);
-            for (d, s) in self.alast.as_mut_slice().iter_mut().zip(&b.last_action) {
-                *d = T::of_f32(*s);
-            }
-        }
         let gamma = self.cfg.gamma;
         self.bootstrap = (0..n)
             .map(|k| {
@@ -246,7 +238,7 @@ impl<T: Real> Ddpg<T> {
     fn targets(&mut self) -> &DMatrix<T> {
         let n = self.reward.len();
         let z2 = match &mut self.encoder_t {
-            Some(enc) => enc.forward(&self.e2, if self.has_last { &self.alast } else { &self.act }),
+            Some(enc) => enc.forward(&self.e2, &self.alast),
             None => &self.e2,
         };
         let mu2 = self.actor_t.forward(z2);
