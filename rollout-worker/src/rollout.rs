@@ -278,18 +278,8 @@ impl Rollout {
             let terminal = matches!(r.outcome, Some(navrl_sim::Outcome::Success | navrl_sim::Outcome::Collision));
             let timeout = matches!(r.outcome, Some(navrl_sim::Outcome::Timeout));
             if self.cfg.returns.n_step <= 1 {
-                out.seq.push(self.next_seq);
-                self.next_seq += 1;
-                out.policy_version.push(version);
-                out.env_slot.push(i as u32);
-                out.step.push(self.step_in_episode[i]);
-                out.obs.0.extend_from_slice(&self.obs[i * zd..(i + 1) * zd]);
-                out.next_obs.0.extend_from_slice(next);
-                out.action.0.extend_from_slice(&self.acts[i * ad..(i + 1) * ad]);
-                out.prev_action.0.extend_from_slice(&self.prev[i * ad..(i + 1) * ad]);
-                out.reward.0.push(r.reward);
-                out.done.push(terminal as u8);
-                out.truncated.push(timeout as u8);
+                let s = Step { obs: &self.obs[i * zd..(i + 1) * zd], action: &self.acts[i * ad..(i + 1) * ad], prev_action: &self.prev[i * ad..(i + 1) * ad], version, step: self.step_in_episode[i] };
+                push_transition(out, &mut self.next_seq, i, s, next, r.reward, (terminal, timeout));
                 if ppo {
                     out.logp.0.push(self.logp[i]);
                 }
@@ -400,6 +390,31 @@ impl Rollout {
     }
 }
 
+/// A step as a transition starts: the state, the action taken in it and the one before.
+struct Step<'a> {
+    obs: &'a [f32],
+    action: &'a [f32],
+    prev_action: &'a [f32],
+    version: u64,
+    step: u32,
+}
+
+/// Appends one transition from `s` to `next` (the columns both kinds of return share).
+fn push_transition(out: &mut TransitionBatch, next_seq: &mut u64, slot: usize, s: Step, next: &[f32], reward: f32, (done, truncated): (bool, bool)) {
+    out.seq.push(*next_seq);
+    *next_seq += 1;
+    out.policy_version.push(s.version);
+    out.env_slot.push(slot as u32);
+    out.step.push(s.step);
+    out.obs.0.extend_from_slice(s.obs);
+    out.next_obs.0.extend_from_slice(next);
+    out.action.0.extend_from_slice(s.action);
+    out.prev_action.0.extend_from_slice(s.prev_action);
+    out.reward.0.push(reward);
+    out.done.push(done as u8);
+    out.truncated.push(truncated as u8);
+}
+
 /// Publishes the `k` oldest of an environment's open steps, each as one transition
 /// to `next`: its reward the discounted sum of its own and the later open steps'
 /// rewards, its horizon their count, and `next`'s previous action the newest step's.
@@ -409,18 +424,8 @@ fn emit_open(open: &mut VecDeque<OpenStep>, k: usize, gamma: f64, slot: usize, n
     for _ in 0..k.min(open.len()) {
         let ret = open.iter().rev().fold(0.0f64, |acc, s| f64::from(s.reward) + gamma * acc);
         let s = open.pop_front().expect("k is at most the open steps");
-        out.seq.push(*next_seq);
-        *next_seq += 1;
-        out.policy_version.push(s.version);
-        out.env_slot.push(slot as u32);
-        out.step.push(s.step);
-        out.obs.0.extend_from_slice(&s.obs);
-        out.next_obs.0.extend_from_slice(next);
-        out.action.0.extend_from_slice(&s.action);
-        out.prev_action.0.extend_from_slice(&s.prev_action);
-        out.reward.0.push(ret as f32);
-        out.done.push(done as u8);
-        out.truncated.push(truncated as u8);
+        let step = Step { obs: &s.obs, action: &s.action, prev_action: &s.prev_action, version: s.version, step: s.step };
+        push_transition(out, next_seq, slot, step, next, ret as f32, (done, truncated));
         out.horizon.push((open.len() + 1) as u8);
         out.last_action.0.extend_from_slice(&last);
     }
