@@ -71,7 +71,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 13] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "default", "tiny"];
+const PRESETS: [&str; 14] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -169,6 +169,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // 3-step returns (the default since docs/results-nstep, where this preset's row was
         // `nstep-3` against a one-step default) against the paper's one-step target.
         "nstep" => vec![full(), one_step(), dwa()],
+        // Against the collisions that 3-step returns left: D4PG's 5 steps, so that a
+        // contact's penalty reaches five steps back per update (more off-policy bias,
+        // since there is no correction).
+        "horizon" => vec![full(), departure("nstep-5", "5-step returns, D4PG's (ddpg.n_step = 5, 3 by default)", |c| c.ddpg.n_step = 5), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
