@@ -150,6 +150,8 @@ pub struct Rollout {
     reset_idx: Vec<usize>,
     /// Per environment, the steps of its open n-step returns, oldest first.
     open: Vec<VecDeque<OpenStep>>,
+    /// Published open steps, whose buffers the next steps reuse: no allocation per step.
+    spare: Vec<OpenStep>,
 }
 
 impl Rollout {
@@ -187,6 +189,7 @@ impl Rollout {
             logp: vec![0.0; m],
             reset_idx: Vec::new(),
             open: vec![VecDeque::new(); m],
+            spare: Vec::new(),
             envs,
             cfg,
         };
@@ -284,13 +287,13 @@ impl Rollout {
                     out.logp.0.push(self.logp[i]);
                 }
             } else {
-                let (a, p) = (&self.acts[i * ad..(i + 1) * ad], &self.prev[i * ad..(i + 1) * ad]);
-                self.open[i].push_back(OpenStep { obs: self.obs[i * zd..(i + 1) * zd].to_vec(), action: a.to_vec(), prev_action: p.to_vec(), reward: r.reward, version, step: self.step_in_episode[i] });
+                let s = Step { obs: &self.obs[i * zd..(i + 1) * zd], action: &self.acts[i * ad..(i + 1) * ad], prev_action: &self.prev[i * ad..(i + 1) * ad], version, step: self.step_in_episode[i] };
+                self.open[i].push_back(open_step(&mut self.spare, s, r.reward));
                 if terminal || timeout {
                     let n = self.open[i].len();
-                    emit_open(&mut self.open[i], n, self.cfg.returns.gamma, i, next, (terminal, timeout), &mut self.next_seq, out);
+                    emit_open(&mut self.open[i], &mut self.spare, n, self.cfg.returns.gamma, i, next, (terminal, timeout), &mut self.next_seq, out);
                 } else if self.open[i].len() >= usize::from(self.cfg.returns.n_step) {
-                    emit_open(&mut self.open[i], 1, self.cfg.returns.gamma, i, next, (false, false), &mut self.next_seq, out);
+                    emit_open(&mut self.open[i], &mut self.spare, 1, self.cfg.returns.gamma, i, next, (false, false), &mut self.next_seq, out);
                 }
             }
             self.obs[i * zd..(i + 1) * zd].copy_from_slice(next);
@@ -326,7 +329,7 @@ impl Rollout {
         for i in 0..self.open.len() {
             let n = self.open[i].len();
             if n > 0 {
-                emit_open(&mut self.open[i], n, self.cfg.returns.gamma, i, &self.obs[i * zd..(i + 1) * zd], (false, false), &mut self.next_seq, out);
+                emit_open(&mut self.open[i], &mut self.spare, n, self.cfg.returns.gamma, i, &self.obs[i * zd..(i + 1) * zd], (false, false), &mut self.next_seq, out);
             }
         }
     }
@@ -418,17 +421,30 @@ fn push_transition(out: &mut TransitionBatch, next_seq: &mut u64, slot: usize, s
 /// Publishes the `k` oldest of an environment's open steps, each as one transition
 /// to `next`: its reward the discounted sum of its own and the later open steps'
 /// rewards, its horizon their count, and `next`'s previous action the newest step's.
+/// The published steps go to `spare`.
 #[allow(clippy::too_many_arguments)]
-fn emit_open(open: &mut VecDeque<OpenStep>, k: usize, gamma: f64, slot: usize, next: &[f32], (done, truncated): (bool, bool), next_seq: &mut u64, out: &mut TransitionBatch) {
-    let last = open.back().map(|s| s.action.clone()).unwrap_or_default();
+fn emit_open(open: &mut VecDeque<OpenStep>, spare: &mut Vec<OpenStep>, k: usize, gamma: f64, slot: usize, next: &[f32], (done, truncated): (bool, bool), next_seq: &mut u64, out: &mut TransitionBatch) {
     for _ in 0..k.min(open.len()) {
         let ret = open.iter().rev().fold(0.0f64, |acc, s| f64::from(s.reward) + gamma * acc);
         let s = open.pop_front().expect("k is at most the open steps");
         let step = Step { obs: &s.obs, action: &s.action, prev_action: &s.prev_action, version: s.version, step: s.step };
         push_transition(out, next_seq, slot, step, next, ret as f32, (done, truncated));
         out.horizon.push((open.len() + 1) as u8);
-        out.last_action.0.extend_from_slice(&last);
+        // The newest open step took the action before `next`: `s` itself once it was the last.
+        let last = open.back().map_or(&s.action, |b| &b.action);
+        out.last_action.0.extend_from_slice(last);
+        spare.push(s);
     }
+}
+
+/// `s` as an open step, in a spare one's buffers when there is one.
+fn open_step(spare: &mut Vec<OpenStep>, s: Step, reward: f32) -> OpenStep {
+    let mut o = spare.pop().unwrap_or_else(|| OpenStep { obs: Vec::new(), action: Vec::new(), prev_action: Vec::new(), reward: 0.0, version: 0, step: 0 });
+    for (buf, src) in [(&mut o.obs, s.obs), (&mut o.action, s.action), (&mut o.prev_action, s.prev_action)] {
+        buf.clear();
+        buf.extend_from_slice(src);
+    }
+    OpenStep { reward, version: s.version, step: s.step, ..o }
 }
 
 #[cfg(test)]
