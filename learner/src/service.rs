@@ -491,6 +491,15 @@ async fn ask(s: &zenoh::Session, key: &str, req: &SampleRequest, timeout: Durati
     }
 }
 
+/// How many versions behind `current` a batch's transitions were acted, on average.
+/// Version 0 marks steps taken before their worker had weights: they lag behind no
+/// policy, and counted they put the average near 10^15 versions.
+fn mean_lag(current: u64, versions: &[u64]) -> Option<f64> {
+    let acted = versions.iter().filter(|&&v| v != 0);
+    let n = acted.clone().count();
+    (n > 0).then(|| acted.map(|&v| current.saturating_sub(v) as f64).sum::<f64>() / n as f64)
+}
+
 #[allow(clippy::too_many_arguments)]
 fn update_loop(
     core: &mut LearnerCore,
@@ -547,8 +556,9 @@ fn update_loop(
             }
             Err(_) => break,
         };
-        let n = b.policy_version.len().max(1) as f64;
-        staleness = 0.99 * staleness + 0.01 * (b.policy_version.iter().map(|v| core.version.saturating_sub(*v) as f64).sum::<f64>() / n);
+        if let Some(lag) = mean_lag(core.version, &b.policy_version) {
+            staleness = 0.99 * staleness + 0.01 * lag;
+        }
         let st = core.train(b);
         if !st.finite() {
             io.shared.rollbacks.store(roll_back(core, &good, &format!("non-finite losses (critic {}, actor {})", st.critic_loss, st.actor_loss)), Ordering::Relaxed);
@@ -724,5 +734,19 @@ pub fn resume(run_dir: &Path, arch: &Arch) -> anyhow::Result<LearnerCore> {
             }
             Err(e)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::mean_lag;
+
+    #[test]
+    fn steps_taken_without_weights_are_not_counted_as_lag() {
+        assert_eq!(mean_lag(100, &[0, 0, 90, 98]), Some(6.0));
+        assert_eq!(mean_lag(100, &[0, 0]), None);
+        assert_eq!(mean_lag(100, &[]), None);
+        // Weights newer than the learner's own (a restart) lag by nothing, not by wrapping.
+        assert_eq!(mean_lag(5, &[7]), Some(0.0));
     }
 }
