@@ -86,6 +86,7 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
     let summary_path = a.summary.clone();
     let seconds = a.seconds;
     runtime()?.block_on(async move {
+        let signal = shutdown_signal();
         let ros = if a.ros { Some(open_session(&ros_net).await.context("the ROS 2 session")?) } else { None };
         let navrl = match (&ros, own_navrl) {
             (Some(r), false) => weights_session(&ros_net, r).await,
@@ -94,11 +95,11 @@ pub fn run(a: RobotArgs) -> anyhow::Result<()> {
         let stop = async move {
             if seconds > 0.0 {
                 tokio::select! {
-                    _ = shutdown_signal() => {}
+                    _ = signal => {}
                     _ = tokio::time::sleep(Duration::from_secs_f64(seconds)) => {}
                 }
             } else {
-                shutdown_signal().await;
+                signal.await;
             }
         };
         let sum = navrl_inference::run(navrl.clone(), ros.clone(), opts, stop).await?;

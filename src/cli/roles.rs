@@ -131,8 +131,9 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
     let dims = Dims { obs_dim: cfg.arch.zdim(), act_dim: cfg.arch.adim };
     runtime()?.block_on(async move {
+        let stop = shutdown_signal();
         let s = open_session(&cfg.net).await?;
-        let st = navrl_replay::run(s.clone(), cfg.replay.clone(), dims, keys, id, cfg.run.seed, None, shutdown_signal()).await?;
+        let st = navrl_replay::run(s.clone(), cfg.replay.clone(), dims, keys, id, cfg.run.seed, None, stop).await?;
         println!("{}", serde_json::json!({"role": "replay", "inserted": st.inserted, "size": st.size, "duplicates": st.duplicates, "gaps": st.gaps, "refused": st.refused, "origins": st.origins.iter().map(super::common::origin_json).collect::<Vec<_>>()}));
         close_session(s).await;
         Ok(())
@@ -149,9 +150,10 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
     let (core, io) = super::common::learner_parts(&cfg, &a.run_dir, a.resume, shared.clone())?;
     let counters = shared.clone();
     runtime()?.block_on(async move {
+        let stop = shutdown_signal();
         let s = open_session(&cfg.net).await?;
         let core = navrl_learner::run(s.clone(), cfg.learner.clone(), core, keys, id, io, async move {
-            shutdown_signal().await;
+            stop.await;
             shared.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         })
         .await?;
@@ -174,8 +176,9 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
     let seed = navrl_sim::scenario::generator::splitmix(cfg.run.seed ^ epoch ^ (shard << 32));
     let trust = cfg.net.trust()?;
     runtime()?.block_on(async move {
+        let stop = shutdown_signal();
         let s = open_session(&cfg.net).await?;
-        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.worker_rollout(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, shutdown_signal()).await?;
+        let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.worker_rollout(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, stop).await?;
         println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
         close_session(s).await;
         Ok(())

@@ -99,8 +99,9 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
     };
     let opts = navrl_simrobot::SimRobotOptions { scenarios, episodes, env: EnvConfig::default(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: a.id.clone(), scan_carrot: a.scan_carrot || cfg.arch.obs.goal == navrl_policy::obs::GoalInput::ScanCarrot, cmd_timeout: Duration::from_millis(a.cmd_timeout_ms), wait_for_robot: Duration::from_secs_f64(a.wait_s) };
     let report = runtime()?.block_on(async move {
+        let stop = shutdown_signal();
         let s = open_session(&net).await.context("the sim robot's session")?;
-        let r = navrl_simrobot::run(s.clone(), a.ros.then(|| s.clone()), opts, shutdown_signal()).await;
+        let r = navrl_simrobot::run(s.clone(), a.ros.then(|| s.clone()), opts, stop).await;
         close_session(s).await;
         r
     })?;

@@ -192,6 +192,8 @@ pub fn lockstep_plan(cfg: &NavrlConfig) -> (u64, u64) {
 
 #[allow(clippy::too_many_arguments)]
 async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: bool, roles: Roles, listen: Option<String>, connect: Option<String>) -> anyhow::Result<TrainOutcome> {
+    // First: a Ctrl-C while the cluster starts stops it cleanly (shutdown_signal).
+    let signal = shutdown_signal();
     let keys = Keys::new(&cfg.run.name).map_err(anyhow::Error::msg)?;
     let arch = cfg.arch.clone();
     let dims = Dims { obs_dim: arch.zdim(), act_dim: arch.adim };
@@ -324,7 +326,6 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
     let bar = super::progress::bar(quiet, cfg.run.minutes);
     let t0 = Instant::now();
     let budget = if cfg.run.minutes > 0.0 { Some(Duration::from_secs_f64(cfg.run.minutes * 60.0)) } else { None };
-    let signal = shutdown_signal();
     tokio::pin!(signal);
     let mut tick = tokio::time::interval(Duration::from_millis(500));
     let stopped_by = loop {
