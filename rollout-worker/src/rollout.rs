@@ -107,7 +107,7 @@ pub struct RolloutCut {
 }
 
 /// A step whose transition waits for the rest of its n-step return.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct OpenStep {
     obs: Vec<f32>,
     action: Vec<f32>,
@@ -280,14 +280,13 @@ impl Rollout {
             self.stacks[i].push(&self.raw, next);
             let terminal = matches!(r.outcome, Some(navrl_sim::Outcome::Success | navrl_sim::Outcome::Collision));
             let timeout = matches!(r.outcome, Some(navrl_sim::Outcome::Timeout));
+            let s = Step { obs: &self.obs[i * zd..(i + 1) * zd], action: &self.acts[i * ad..(i + 1) * ad], prev_action: &self.prev[i * ad..(i + 1) * ad], version, step: self.step_in_episode[i] };
             if self.cfg.returns.n_step <= 1 {
-                let s = Step { obs: &self.obs[i * zd..(i + 1) * zd], action: &self.acts[i * ad..(i + 1) * ad], prev_action: &self.prev[i * ad..(i + 1) * ad], version, step: self.step_in_episode[i] };
                 push_transition(out, &mut self.next_seq, i, s, next, r.reward, (terminal, timeout));
                 if ppo {
                     out.logp.0.push(self.logp[i]);
                 }
             } else {
-                let s = Step { obs: &self.obs[i * zd..(i + 1) * zd], action: &self.acts[i * ad..(i + 1) * ad], prev_action: &self.prev[i * ad..(i + 1) * ad], version, step: self.step_in_episode[i] };
                 self.open[i].push_back(open_step(&mut self.spare, s, r.reward));
                 if terminal || timeout {
                     let n = self.open[i].len();
@@ -439,7 +438,7 @@ fn emit_open(open: &mut VecDeque<OpenStep>, spare: &mut Vec<OpenStep>, k: usize,
 
 /// `s` as an open step, in a spare one's buffers when there is one.
 fn open_step(spare: &mut Vec<OpenStep>, s: Step, reward: f32) -> OpenStep {
-    let mut o = spare.pop().unwrap_or_else(|| OpenStep { obs: Vec::new(), action: Vec::new(), prev_action: Vec::new(), reward: 0.0, version: 0, step: 0 });
+    let mut o = spare.pop().unwrap_or_default();
     for (buf, src) in [(&mut o.obs, s.obs), (&mut o.action, s.action), (&mut o.prev_action, s.prev_action)] {
         buf.clear();
         buf.extend_from_slice(src);
