@@ -6,7 +6,7 @@ use navrl_policy::noise::{NoiseConfig, NoiseState};
 use navrl_policy::obs::{raw_state, FrameStack, ObsConfig, ObsInput, ScanView};
 use navrl_policy::{Arch, Policy};
 use navrl_proto::TransitionBatch;
-use navrl_sim::batch::{BatchEnv, BatchEnvCut, EpisodeSource, PoolCut, ScenarioPool};
+use navrl_sim::batch::{BatchEnv, BatchEnvCut, EpisodeSource, PoolCut, ScenarioPool, StartDistance};
 use navrl_sim::{Env, EnvConfig, EpisodeMetrics, Randomise, Split};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -31,6 +31,36 @@ impl Default for PoolConfig {
     }
 }
 
+/// A reverse curriculum over where training episodes start (off by default, as in the
+/// paper). Legs are 14-23 m, too far for random actions to reach a goal, so early on no
+/// transition carries the arrival reward; starting near the goal gives arrivals from the
+/// first episodes, and the start moves back along the leg's path as the worker steps.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CurriculumConfig {
+    /// Distance from the goal of the first episodes' starts, on the guide path (m; 0: off).
+    pub start_within: f32,
+    /// The worker's env steps over which the start moves back to the leg's own.
+    pub steps: u64,
+}
+
+impl CurriculumConfig {
+    /// Where episodes begun after `env_steps` start: none when off or over.
+    pub fn at(&self, env_steps: u64) -> Option<StartDistance> {
+        (self.start_within > 0.0 && env_steps < self.steps).then(|| StartDistance { from: self.start_within, progress: (env_steps as f64 / self.steps as f64) as f32 })
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        if !self.start_within.is_finite() || self.start_within < 0.0 {
+            return Err(format!("`rollout.curriculum.start_within` must be 0 m or more, got {}", self.start_within));
+        }
+        if self.start_within > 0.0 && self.steps == 0 {
+            return Err("`rollout.curriculum.steps` must be at least 1 when `start_within` is set".into());
+        }
+        Ok(())
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RolloutConfig {
@@ -44,6 +74,8 @@ pub struct RolloutConfig {
     pub pool: PoolConfig,
     /// Training episodes' dynamics drawn from ranges (off by default, as in the paper).
     pub randomise: Randomise,
+    /// Training episodes start near the goal first (off by default, as in the paper).
+    pub curriculum: CurriculumConfig,
     /// n-step returns, from `ddpg.n_step` and `ddpg.gamma` (not a key of its own).
     #[serde(skip)]
     pub returns: Returns,
@@ -65,7 +97,7 @@ impl Default for Returns {
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), returns: Returns::default() }
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), curriculum: CurriculumConfig::default(), returns: Returns::default() }
     }
 }
 
@@ -162,7 +194,10 @@ impl Rollout {
         let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
         let m = cfg.envs.max(1);
         env.randomise = cfg.randomise.clone();
-        let envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env);
+        let mut envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env);
+        if let Some(start) = cfg.curriculum.at(0) {
+            envs.restart_from(Some(start));
+        }
         let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
         let mut r = Rollout {
             obs_cfg: arch.obs.clone(),
@@ -313,6 +348,7 @@ impl Rollout {
             self.episodes += 1;
         }
         let mut idx = std::mem::take(&mut self.reset_idx);
+        self.envs.start = self.cfg.curriculum.at(self.env_steps);
         self.envs.reset_finished(&mut idx);
         for &i in &idx {
             self.observe_fresh(i);
@@ -492,12 +528,53 @@ mod tests {
     }
 
     #[test]
+    fn the_curriculum_moves_the_start_back_to_the_legs_own() {
+        let c = CurriculumConfig { start_within: 2.0, steps: 1000 };
+        c.validate().unwrap();
+        let at = |t| c.at(t).and_then(|s| s.within(20.0));
+        assert_eq!(at(0), Some(2.0));
+        assert_eq!(at(500), Some(11.0));
+        assert_eq!(at(1000), None, "over: the leg's own start");
+        assert_eq!(CurriculumConfig::default().at(0), None, "off by default");
+        // A path shorter than the first start distance starts at its own start.
+        assert_eq!(c.at(0).and_then(|s| s.within(1.5)), Some(2.0));
+        for bad in [CurriculumConfig { start_within: -1.0, steps: 10 }, CurriculumConfig { start_within: f32::NAN, steps: 10 }, CurriculumConfig { start_within: 2.0, steps: 0 }] {
+            assert!(bad.validate().unwrap_err().contains("rollout.curriculum"), "{bad:?}");
+        }
+    }
+
+    /// The curriculum's purpose: random actions reach goals 1 m away (13 of 68 episodes
+    /// on this seed; from 2 m, 2 of 64), never 14-23 m away.
+    #[test]
+    fn random_actions_reach_the_goals_of_curriculum_starts() {
+        let arch = small(Variant::Full);
+        let arrivals = |curriculum| {
+            let cfg = RolloutConfig { envs: 8, warmup_steps: u64::MAX, curriculum, ..Default::default() };
+            let mut r = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 3, 0, 1).unwrap();
+            let mut sink = r.empty_batch();
+            for _ in 0..1500 {
+                r.step(&mut sink);
+                sink = r.empty_batch();
+            }
+            let eps = r.drain_finished();
+            (eps.iter().filter(|m| m.outcome == navrl_sim::Outcome::Success).count(), eps.len())
+        };
+        let near = arrivals(CurriculumConfig { start_within: 1.0, steps: 1_000_000 });
+        let far = arrivals(CurriculumConfig::default());
+        eprintln!("arrivals: near {near:?}, far {far:?}");
+        assert!(near.0 >= 8, "starts 1 m out: {near:?}");
+        assert_eq!(far.0, 0, "the legs' own starts: {far:?}");
+    }
+
+    #[test]
     fn a_restored_rollout_continues_exactly_as_the_original() {
-        for (variant, n_step) in [(Variant::Full, 1), (Variant::Ppo, 1), (Variant::Full, 3)] {
+        // The last case cuts mid-curriculum: its episodes start near their goals.
+        let curriculum = CurriculumConfig { start_within: 2.0, steps: 1_000_000 };
+        for (variant, n_step, curriculum) in [(Variant::Full, 1, CurriculumConfig::default()), (Variant::Ppo, 1, CurriculumConfig::default()), (Variant::Full, 3, CurriculumConfig::default()), (Variant::Full, 3, curriculum)] {
             let arch = small(variant);
             // A pool that grows and replaces layouts, episodes that end and restart.
             let returns = Returns { n_step, gamma: 0.9 };
-            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns, ..Default::default() };
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns, curriculum, ..Default::default() };
             let make = || Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 9, 7, 0, 1).unwrap();
             let mut a = make();
             a.set_policy(policy(&arch, 1));
@@ -511,6 +588,7 @@ mod tests {
             }
             assert!(a.episodes >= 4, "{variant:?}: episodes must have ended and restarted");
             let cut = a.cut().expect("a pool rollout can be cut");
+            assert_eq!(cut.envs.iter().any(|e| e.episode.within.is_some()), cfg.curriculum.start_within > 0.0, "{variant:?}: the cut records curriculum starts");
             let json = serde_json::to_vec(&cut).unwrap();
             let mut b = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 99, 0, 1).unwrap();
             b.restore(serde_json::from_slice(&json).unwrap()).unwrap();

@@ -170,9 +170,27 @@ pub struct BatchEnvCut {
     pub episode: EnvCut,
 }
 
+/// A reverse curriculum's start (Florensa et al., 2017): `from` metres short of the goal
+/// on the leg's guide path, plus `progress` (0 to 1) of the rest of that path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartDistance {
+    pub from: f32,
+    pub progress: f32,
+}
+
+impl StartDistance {
+    /// The start's distance from the goal on a guide path this long; none once the
+    /// curriculum is over (the leg's own start).
+    pub fn within(&self, path_length: f32) -> Option<f32> {
+        (self.progress < 1.0).then(|| self.from + (path_length - self.from).max(0.0) * self.progress.max(0.0))
+    }
+}
+
 /// M environments stepped in lockstep.
 pub struct BatchEnv {
     pub envs: Vec<Env>,
+    /// Where new episodes start: none, the leg's own start.
+    pub start: Option<StartDistance>,
     source: Box<dyn EpisodeSource>,
     /// Episodes that ended, in the order they ended; drain it.
     pub finished: Vec<EpisodeMetrics>,
@@ -189,7 +207,7 @@ impl BatchEnv {
                 e
             })
             .collect();
-        BatchEnv { envs, source, finished: Vec::new(), results: Vec::with_capacity(m) }
+        BatchEnv { envs, start: None, source, finished: Vec::new(), results: Vec::with_capacity(m) }
     }
 
     pub fn len(&self) -> usize {
@@ -223,9 +241,21 @@ impl BatchEnv {
                 if !Arc::ptr_eq(&sc, &e.scenario) {
                     *e = Env::new(sc, e.cfg.clone());
                 }
-                e.reset(leg, seed);
+                let within = self.start.and_then(|st| st.within(e.scenario.legs[leg % e.scenario.legs.len()].guide.length()));
+                e.reset_within(leg, seed, within);
                 out.push(i);
             }
+        }
+    }
+
+    /// Sets where new episodes start and starts the current ones again from there,
+    /// same legs and seeds: the first episodes follow the curriculum too.
+    pub fn restart_from(&mut self, start: Option<StartDistance>) {
+        self.start = start;
+        for e in &mut self.envs {
+            let c = e.cut();
+            let within = start.and_then(|st| st.within(e.scenario.legs[c.leg % e.scenario.legs.len()].guide.length()));
+            e.reset_within(c.leg, c.seed, within);
         }
     }
 

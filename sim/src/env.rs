@@ -193,6 +193,8 @@ pub struct Env {
     /// The actions of this episode so far, as given: with the leg and the seed they
     /// rebuild the episode's exact state (`EnvCut`).
     actions: Vec<[f32; 2]>,
+    /// The start's distance from the goal, when a curriculum moved it (`reset_within`).
+    within: Option<f32>,
 }
 
 /// An episode in progress, as little as rebuilds it bit for bit: the simulator is
@@ -203,6 +205,9 @@ pub struct EnvCut {
     pub leg: usize,
     pub seed: u64,
     pub actions: Vec<[f32; 2]>,
+    /// A curriculum's start, this far from the goal along the guide path (none: the leg's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub within: Option<f32>,
 }
 
 /// Spacing of the collision checks along one step's arc (m).
@@ -241,6 +246,7 @@ impl Env {
             start: [0.0; 3],
             dynamics: Dynamics::of(&scenario),
             actions: Vec::new(),
+            within: None,
             scenario,
         };
         env.reset(0, 0);
@@ -249,6 +255,13 @@ impl Env {
 
     /// Starts leg `leg` of the scenario; everything random is drawn from `seed`.
     pub fn reset(&mut self, leg: usize, seed: u64) {
+        self.reset_within(leg, seed, None);
+    }
+
+    /// Starts leg `leg` at most `within` metres from its goal, on the leg's guide path:
+    /// a curriculum's easy start (the leg's own when `within` is none or no shorter than
+    /// the path). The path is planned clear of walls for the robot, so the start is too.
+    pub fn reset_within(&mut self, leg: usize, seed: u64, within: Option<f32>) {
         let sc = self.scenario.clone();
         let leg = leg % sc.legs.len();
         let l = &sc.legs[leg];
@@ -258,7 +271,16 @@ impl Env {
             (0, Some(h)) => h,
             _ => self.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
         };
-        self.begin(leg, l.start, heading, l.goal, l.guide.clone(), l.shortest);
+        let cut = within.filter(|d| d.is_finite() && *d >= 0.0 && *d < l.guide.length());
+        match cut {
+            Some(d) => {
+                let guide = Arc::new(l.guide.suffix(l.guide.length() - d));
+                let start = guide.points[0];
+                self.begin(leg, start, heading, l.goal, guide, d);
+            }
+            None => self.begin(leg, l.start, heading, l.goal, l.guide.clone(), l.shortest),
+        }
+        self.within = cut;
     }
 
     /// Starts an episode from an arbitrary free pose toward the leg's goal, guided by a
@@ -272,6 +294,7 @@ impl Env {
         let straight = Arc::new(Path::new(vec![start, goal]));
         let d = (goal - start).length();
         self.begin(leg, start, heading, goal, straight, d);
+        self.within = None;
     }
 
     /// A random collision-free start position, drawn from `rng`.
@@ -575,12 +598,12 @@ impl Env {
     }
     /// The episode so far, to rebuild it with `restore` (episodes begun by `reset`).
     pub fn cut(&self) -> EnvCut {
-        EnvCut { leg: self.leg, seed: self.seed, actions: self.actions.clone() }
+        EnvCut { leg: self.leg, seed: self.seed, actions: self.actions.clone(), within: self.within }
     }
 
     /// Rebuilds the episode `cut` describes: a reset, then its actions again.
     pub fn restore(&mut self, cut: &EnvCut) {
-        self.reset(cut.leg, cut.seed);
+        self.reset_within(cut.leg, cut.seed, cut.within);
         for a in &cut.actions {
             self.step(*a);
         }
@@ -675,6 +698,36 @@ mod tests {
         };
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));
+    }
+
+    #[test]
+    fn a_curriculum_start_lies_on_the_guide_path_and_its_cut_restores_it() {
+        let sc = scenario();
+        let guide = sc.legs[0].guide.clone();
+        let mut e = Env::new(sc.clone(), EnvConfig::default());
+        e.reset_within(0, 7, Some(2.0));
+        let at = guide.point_at(guide.length() - 2.0);
+        assert!((e.robot().x - at.x).abs() < 1e-4 && (e.robot().y - at.y).abs() < 1e-4, "start {:?}, path point {at:?}", e.robot());
+        assert!(sc.world.clearance(at, 1.0) >= sc.robot.radius, "the start is free");
+        for k in 0..25 {
+            e.step([0.5, (k as f32 * 0.3).sin()]);
+        }
+        let cut = e.cut();
+        assert_eq!(cut.within, Some(2.0));
+        let mut f = Env::new(sc.clone(), EnvConfig::default());
+        f.restore(&serde_json::from_slice(&serde_json::to_vec(&cut).unwrap()).unwrap());
+        assert_eq!((f.robot().x.to_bits(), f.robot().y.to_bits(), f.robot().theta.to_bits()), (e.robot().x.to_bits(), e.robot().y.to_bits(), e.robot().theta.to_bits()));
+        // None, or a distance the path does not have, is the leg's own start, as reset gives.
+        let mut plain = Env::new(sc.clone(), EnvConfig::default());
+        plain.reset(0, 7);
+        for within in [None, Some(guide.length() + 1.0), Some(f32::NAN)] {
+            f.reset_within(0, 7, within);
+            assert_eq!((f.robot().x, f.robot().y, f.robot().theta), (plain.robot().x, plain.robot().y, plain.robot().theta), "{within:?}");
+            assert_eq!(f.cut().within, None);
+        }
+        // Cuts written before the curriculum have no `within`: the leg's own start.
+        let old: EnvCut = serde_json::from_str(r#"{"leg":0,"seed":7,"actions":[]}"#).unwrap();
+        assert_eq!(old.within, None);
     }
 
     #[test]

@@ -103,6 +103,7 @@ impl NavrlConfig {
             return Err(format!("`ppo.rollout` must be in 1..=65536, got {}", self.ppo.rollout));
         }
         self.rollout.randomise.validate().map_err(|e| format!("rollout.{e}"))?;
+        self.rollout.curriculum.validate()?;
         if self.run.lockstep_cut_every == 0 {
             return Err("`run.lockstep_cut_every` must be at least 1".into());
         }
@@ -189,6 +190,7 @@ mod tests {
             ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
+            ("[rollout.curriculum]\nstart_within = 2.0\n", "rollout.curriculum.steps"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

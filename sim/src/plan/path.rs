@@ -44,6 +44,18 @@ impl Path {
         a + (b - a) * ((s - self.cum[k - 1]) / seg)
     }
 
+    /// The part of the path from arc length `s` on (the whole path for `s <= 0`).
+    pub fn suffix(&self, s: f32) -> Path {
+        if s <= 0.0 || self.points.len() < 2 {
+            return self.clone();
+        }
+        let k = self.cum.partition_point(|&c| c <= s);
+        let mut points = Vec::with_capacity(self.points.len() - k.min(self.points.len()) + 1);
+        points.push(self.point_at(s));
+        points.extend_from_slice(&self.points[k.min(self.points.len())..]);
+        Path::new(points)
+    }
+
     /// Projects `p` onto the segments `[from, to)`: returns (arc length, distance, segment).
     pub fn project_range(&self, p: Vec2, from: usize, to: usize) -> (f32, f32, usize) {
         if self.points.len() == 1 {

@@ -71,7 +71,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 14] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "default", "tiny"];
+const PRESETS: [&str; 15] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -173,6 +173,18 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // contact's penalty reaches five steps back per update (more off-policy bias,
         // since there is no correction).
         "horizon" => vec![full(), departure("nstep-5", "5-step returns, D4PG's (ddpg.n_step = 5, 3 by default)", |c| c.ddpg.n_step = 5), dwa()],
+        // Against the runs that stand still for millions of steps: no goal is reached by
+        // chance on 14-23 m legs, so the first episodes start 1 m from theirs (random
+        // actions reach about one in five from there, one in thirty from 2 m), and the
+        // start moves back along the leg over the first million env steps.
+        "curriculum" => vec![
+            full(),
+            departure("curriculum", "starts 1 m from the goal, back to the leg's own over 1 M env steps (rollout.curriculum)", |c| {
+                c.rollout.curriculum.start_within = 1.0;
+                c.rollout.curriculum.steps = 1_000_000;
+            }),
+            dwa(),
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
