@@ -2,13 +2,15 @@
 //! every batch a worker published was stored (nothing refused, no gaps), what each
 //! worker counts as acknowledged is what the replay server inserted for it, and the
 //! stop logs no ERROR. Once with PPO (on-policy batches carry log-probs) and once
-//! with the default method.
+//! with the default method. And a SIGTERM at the moment the learner publishes its first
+//! weights, which once killed it, stops it cleanly.
 
 mod util;
 
 use std::io::{BufRead, BufReader};
 use std::process::Stdio;
-use util::{navrl, write_config};
+use std::time::Duration;
+use util::{navrl, write_config, Proc};
 
 fn run(variant: &str, extra: &str) {
     let dir = tempfile::tempdir().unwrap();
@@ -58,4 +60,54 @@ fn ppo_batches_are_consistent_and_the_stop_is_clean() {
 #[test]
 fn full_batches_are_consistent_and_the_stop_is_clean() {
     run("full", "");
+}
+
+/// Every role installs its SIGTERM handler before it opens its session (9d06ea7).
+/// Before, the learner installed it only when its main loop first polled its stop,
+/// after the first weights were out, and a SIGTERM in between killed it with no final
+/// checkpoint. Here the SIGTERM goes out as the test's own session receives those
+/// first weights, then the worker and the replay server are stopped the same way.
+#[test]
+fn a_sigterm_at_the_learners_first_weights_stops_it_cleanly() {
+    use zenoh::Wait;
+    let dir = tempfile::tempdir().unwrap();
+    let (router, ep) = util::router(None);
+    let cfg = write_config(dir.path(), "");
+    let run = "sigterm";
+    let key = dir.path().join("weights.key");
+    navrl_proto::auth::signing_key(&key).unwrap();
+    let (tx, first_weights) = std::sync::mpsc::channel();
+    let keys = navrl_proto::Keys::new(run).unwrap();
+    let _sub = router
+        .declare_subscriber(keys.weights())
+        .callback(move |_| {
+            let _ = tx.send(());
+        })
+        .wait()
+        .unwrap();
+    let cmd = |args: &[&str]| {
+        let mut c = navrl();
+        c.args(args).args(["--run", run, "--connect", &ep]).arg("--config").arg(&cfg);
+        c
+    };
+    let mut replay = cmd(&["replay-server", "--mode", "peer", "--listen", "tcp/127.0.0.1:0", "--id", "replay-0"]);
+    replay.arg("--data-dir").arg(dir.path().join("replay"));
+    let mut replay = Proc::start(replay);
+    let mut learner = cmd(&["learner", "--id", "learner-0"]);
+    learner.arg("--run-dir").arg(dir.path().join("learner")).arg("--weights-key").arg(&key);
+    let mut learner = Proc::start(learner);
+    let mut worker = cmd(&["worker", "--id", "w1"]);
+    worker.arg("--weights-public-key").arg(navrl_proto::auth::public_path(&key));
+    let mut worker = Proc::start(worker);
+    first_weights.recv_timeout(Duration::from_secs(120)).expect("the learner published weights");
+    learner.signal(libc::SIGTERM);
+    let st = learner.finish(Duration::from_secs(60));
+    assert!(st.success(), "the learner was killed, not stopped: {st:?}");
+    // The summary line is printed only on the clean path, after the final checkpoint.
+    learner.json("role", "learner");
+    for (name, p) in [("worker", &mut worker), ("replay", &mut replay)] {
+        p.signal(libc::SIGTERM);
+        assert!(p.finish(Duration::from_secs(60)).success(), "the {name} was killed, not stopped");
+        p.json("role", name);
+    }
 }

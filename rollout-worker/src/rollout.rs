@@ -31,11 +31,12 @@ impl Default for PoolConfig {
     }
 }
 
-/// A reverse curriculum over where training episodes start (off by default, as in the
-/// paper). Legs are 14-23 m, too far for random actions to reach a goal, so early on no
-/// transition carries the arrival reward; starting near the goal gives arrivals from the
-/// first episodes, and the start moves back along the leg's path as the worker steps.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// A reverse curriculum over where training episodes start (a departure from the paper,
+/// whose episodes all start at the leg's start: `start_within = 0`). Legs are 14-23 m,
+/// too far for random actions to reach a goal, so early on no transition carries the
+/// arrival reward; starting near the goal gives arrivals from the first episodes, and
+/// the start moves back along the leg's path as the worker steps (docs/training.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CurriculumConfig {
     /// Distance from the goal of the first episodes' starts, on the guide path (m; 0: off).
@@ -44,7 +45,18 @@ pub struct CurriculumConfig {
     pub steps: u64,
 }
 
+impl Default for CurriculumConfig {
+    fn default() -> Self {
+        CurriculumConfig { start_within: 1.0, steps: 1_000_000 }
+    }
+}
+
 impl CurriculumConfig {
+    /// Every episode from its leg's own start, as in the paper.
+    pub fn off() -> Self {
+        CurriculumConfig { start_within: 0.0, steps: 0 }
+    }
+
     /// Where episodes begun after `env_steps` start: none when off or over.
     pub fn at(&self, env_steps: u64) -> Option<StartDistance> {
         (self.start_within > 0.0 && env_steps < self.steps).then(|| StartDistance { from: self.start_within, progress: (env_steps as f64 / self.steps as f64) as f32 })
@@ -74,7 +86,7 @@ pub struct RolloutConfig {
     pub pool: PoolConfig,
     /// Training episodes' dynamics drawn from ranges (off by default, as in the paper).
     pub randomise: Randomise,
-    /// Training episodes start near the goal first (off by default, as in the paper).
+    /// Training episodes start near the goal first (`CurriculumConfig::off`: the paper).
     pub curriculum: CurriculumConfig,
     /// n-step returns, from `ddpg.n_step` and `ddpg.gamma` (not a key of its own).
     #[serde(skip)]
@@ -535,7 +547,8 @@ mod tests {
         assert_eq!(at(0), Some(2.0));
         assert_eq!(at(500), Some(11.0));
         assert_eq!(at(1000), None, "over: the leg's own start");
-        assert_eq!(CurriculumConfig::default().at(0), None, "off by default");
+        assert_eq!(CurriculumConfig::off().at(0), None, "off: the legs' own starts");
+        CurriculumConfig::off().validate().unwrap();
         // A path shorter than the first start distance starts at its own start.
         assert_eq!(c.at(0).and_then(|s| s.within(1.5)), Some(2.0));
         for bad in [CurriculumConfig { start_within: -1.0, steps: 10 }, CurriculumConfig { start_within: f32::NAN, steps: 10 }, CurriculumConfig { start_within: 2.0, steps: 0 }] {
@@ -560,7 +573,7 @@ mod tests {
             (eps.iter().filter(|m| m.outcome == navrl_sim::Outcome::Success).count(), eps.len())
         };
         let near = arrivals(CurriculumConfig { start_within: 1.0, steps: 1_000_000 });
-        let far = arrivals(CurriculumConfig::default());
+        let far = arrivals(CurriculumConfig::off());
         eprintln!("arrivals: near {near:?}, far {far:?}");
         assert!(near.0 >= 8, "starts 1 m out: {near:?}");
         assert_eq!(far.0, 0, "the legs' own starts: {far:?}");
@@ -570,7 +583,7 @@ mod tests {
     fn a_restored_rollout_continues_exactly_as_the_original() {
         // The last case cuts mid-curriculum: its episodes start near their goals.
         let curriculum = CurriculumConfig { start_within: 2.0, steps: 1_000_000 };
-        for (variant, n_step, curriculum) in [(Variant::Full, 1, CurriculumConfig::default()), (Variant::Ppo, 1, CurriculumConfig::default()), (Variant::Full, 3, CurriculumConfig::default()), (Variant::Full, 3, curriculum)] {
+        for (variant, n_step, curriculum) in [(Variant::Full, 1, CurriculumConfig::off()), (Variant::Ppo, 1, CurriculumConfig::off()), (Variant::Full, 3, CurriculumConfig::off()), (Variant::Full, 3, curriculum)] {
             let arch = small(variant);
             // A pool that grows and replaces layouts, episodes that end and restart.
             let returns = Returns { n_step, gamma: 0.9 };

@@ -186,6 +186,11 @@ impl StartDistance {
     }
 }
 
+/// The distance from the goal that `start` puts an episode of `leg` at.
+fn start_within(start: Option<StartDistance>, sc: &Scenario, leg: usize) -> Option<f32> {
+    start.and_then(|st| st.within(sc.legs[leg % sc.legs.len()].guide.length()))
+}
+
 /// M environments stepped in lockstep.
 pub struct BatchEnv {
     pub envs: Vec<Env>,
@@ -241,8 +246,7 @@ impl BatchEnv {
                 if !Arc::ptr_eq(&sc, &e.scenario) {
                     *e = Env::new(sc, e.cfg.clone());
                 }
-                let within = self.start.and_then(|st| st.within(e.scenario.legs[leg % e.scenario.legs.len()].guide.length()));
-                e.reset_within(leg, seed, within);
+                e.reset_within(leg, seed, start_within(self.start, &e.scenario, leg));
                 out.push(i);
             }
         }
@@ -254,8 +258,7 @@ impl BatchEnv {
         self.start = start;
         for e in &mut self.envs {
             let c = e.cut();
-            let within = start.and_then(|st| st.within(e.scenario.legs[c.leg % e.scenario.legs.len()].guide.length()));
-            e.reset_within(c.leg, c.seed, within);
+            e.reset_within(c.leg, c.seed, start_within(start, &e.scenario, c.leg));
         }
     }
 

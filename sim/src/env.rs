@@ -258,9 +258,10 @@ impl Env {
         self.reset_within(leg, seed, None);
     }
 
-    /// Starts leg `leg` at most `within` metres from its goal, on the leg's guide path:
-    /// a curriculum's easy start (the leg's own when `within` is none or no shorter than
-    /// the path). The path is planned clear of walls for the robot, so the start is too.
+    /// Starts leg `leg` `within` metres from its goal along the leg's guide path: a
+    /// curriculum's easy start. The leg's own start when `within` is none, not positive
+    /// or no shorter than the path. The path's waypoints are cells the planner keeps
+    /// clear for the robot's body; a start between two of them is not checked.
     pub fn reset_within(&mut self, leg: usize, seed: u64, within: Option<f32>) {
         let sc = self.scenario.clone();
         let leg = leg % sc.legs.len();
@@ -271,7 +272,7 @@ impl Env {
             (0, Some(h)) => h,
             _ => self.rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
         };
-        let cut = within.filter(|d| d.is_finite() && *d >= 0.0 && *d < l.guide.length());
+        let cut = within.filter(|d| d.is_finite() && *d > 0.0 && *d < l.guide.length());
         match cut {
             Some(d) => {
                 let guide = Arc::new(l.guide.suffix(l.guide.length() - d));
@@ -720,7 +721,7 @@ mod tests {
         // None, or a distance the path does not have, is the leg's own start, as reset gives.
         let mut plain = Env::new(sc.clone(), EnvConfig::default());
         plain.reset(0, 7);
-        for within in [None, Some(guide.length() + 1.0), Some(f32::NAN)] {
+        for within in [None, Some(guide.length() + 1.0), Some(0.0), Some(f32::NAN)] {
             f.reset_within(0, 7, within);
             assert_eq!((f.robot().x, f.robot().y, f.robot().theta), (plain.robot().x, plain.robot().y, plain.robot().theta), "{within:?}");
             assert_eq!(f.cut().within, None);

@@ -190,7 +190,7 @@ mod tests {
             ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
-            ("[rollout.curriculum]\nstart_within = 2.0\n", "rollout.curriculum.steps"),
+            ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

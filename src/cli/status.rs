@@ -205,6 +205,8 @@ pub fn run(a: StatusArgs) -> anyhow::Result<()> {
 }
 
 async fn watch(a: StatusArgs) -> anyhow::Result<()> {
+    // First, as every command: a Ctrl-C while the session opens stops it cleanly.
+    let signal = shutdown_signal();
     let keys = Keys::new(&a.run).map_err(anyhow::Error::msg)?;
     let connect = if a.connect.is_empty() { vec!["tcp/127.0.0.1:7447".to_string()] } else { a.connect.clone() };
     for e in &connect {
@@ -237,7 +239,6 @@ async fn watch(a: StatusArgs) -> anyhow::Result<()> {
     let t0 = Instant::now();
     let mut tick = tokio::time::interval(Duration::from_secs_f64(if a.json { a.seconds.max(0.1) } else { a.interval.max(0.1) }));
     tick.tick().await;
-    let signal = shutdown_signal();
     tokio::pin!(signal);
     let connected = connect.join(",");
     loop {

@@ -44,6 +44,10 @@ fn replay_paper() -> Row {
     departure("replay-paper", "the paper's replay table of 100,000 transitions (replay.capacity; 1,000,000 by default)", |c| c.replay.capacity = 100_000)
 }
 
+fn no_curriculum() -> Row {
+    departure("no-curriculum", "every training episode from its leg's own start, as the paper (rollout.curriculum.start_within = 0; 1 m by default)", |c| c.rollout.curriculum = navrl_worker::rollout::CurriculumConfig::off())
+}
+
 fn one_step() -> Row {
     departure("one-step", "the paper's one-step TD target (ddpg.n_step = 1; 3 by default)", |c| c.ddpg.n_step = 1)
 }
@@ -97,6 +101,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             departure("joint-encoder", "the encoder trained by the whole of eq. 13: the actor's loss reaches it too (ddpg.actor_trains_encoder = true)", |c| c.ddpg.actor_trains_encoder = true),
             replay_paper(),
             one_step(),
+            no_curriculum(),
             departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
                 c.ddpg.twin_critic = false;
                 c.ddpg.target_noise = 0.0;
@@ -173,18 +178,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // contact's penalty reaches five steps back per update (more off-policy bias,
         // since there is no correction).
         "horizon" => vec![full(), departure("nstep-5", "5-step returns, D4PG's (ddpg.n_step = 5, 3 by default)", |c| c.ddpg.n_step = 5), dwa()],
-        // Against the runs that stand still for millions of steps: no goal is reached by
-        // chance on 14-23 m legs, so the first episodes start 1 m from theirs (random
-        // actions reach about one in five from there, one in thirty from 2 m), and the
-        // start moves back along the leg over the first million env steps.
-        "curriculum" => vec![
-            full(),
-            departure("curriculum", "starts 1 m from the goal, back to the leg's own over 1 M env steps (rollout.curriculum)", |c| {
-                c.rollout.curriculum.start_within = 1.0;
-                c.rollout.curriculum.steps = 1_000_000;
-            }),
-            dwa(),
-        ],
+        // The reverse curriculum (the default since docs/results-curriculum, where this
+        // preset's row was `curriculum`, starting 1 m from the goal, against a default
+        // without it) against the paper's episodes, every one from its leg's start.
+        "curriculum" => vec![full(), no_curriculum(), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
