@@ -41,7 +41,8 @@ impl Default for PoolConfig {
 pub struct CurriculumConfig {
     /// Distance from the goal of the first episodes' starts, on the guide path (m; 0: off).
     pub start_within: f32,
-    /// The worker's env steps over which the start moves back to the leg's own.
+    /// The worker's env steps over which the start moves back to the leg's own. Counted
+    /// per worker process: one that joins a run late, or restarts, begins again at 1 m.
     pub steps: u64,
 }
 
