@@ -205,7 +205,7 @@ pub fn run(a: StatusArgs) -> anyhow::Result<()> {
 }
 
 async fn watch(a: StatusArgs) -> anyhow::Result<()> {
-    // First, as every command: a Ctrl-C while the session opens stops it cleanly.
+    // First, as in the roles: a Ctrl-C while the session opens stops it cleanly.
     let signal = shutdown_signal();
     let keys = Keys::new(&a.run).map_err(anyhow::Error::msg)?;
     let connect = if a.connect.is_empty() { vec!["tcp/127.0.0.1:7447".to_string()] } else { a.connect.clone() };
