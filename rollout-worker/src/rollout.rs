@@ -207,10 +207,7 @@ impl Rollout {
         let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
         let m = cfg.envs.max(1);
         env.randomise = cfg.randomise.clone();
-        let mut envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env);
-        if let Some(start) = cfg.curriculum.at(0) {
-            envs.restart_from(Some(start));
-        }
+        let envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env, cfg.curriculum.at(0));
         let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
         let mut r = Rollout {
             obs_cfg: arch.obs.clone(),

@@ -203,16 +203,17 @@ pub struct BatchEnv {
 }
 
 impl BatchEnv {
-    pub fn new(m: usize, mut source: Box<dyn EpisodeSource>, cfg: EnvConfig) -> BatchEnv {
+    /// `start`: where the first episodes start (none: the legs' own starts).
+    pub fn new(m: usize, mut source: Box<dyn EpisodeSource>, cfg: EnvConfig, start: Option<StartDistance>) -> BatchEnv {
         let envs = (0..m)
             .map(|_| {
                 let (sc, leg, seed) = source.next_episode();
                 let mut e = Env::new(sc, cfg.clone());
-                e.reset(leg, seed);
+                e.reset_within(leg, seed, start_within(start, &e.scenario, leg));
                 e
             })
             .collect();
-        BatchEnv { envs, start: None, source, finished: Vec::new(), results: Vec::with_capacity(m) }
+        BatchEnv { envs, start, source, finished: Vec::new(), results: Vec::with_capacity(m) }
     }
 
     pub fn len(&self) -> usize {
@@ -249,16 +250,6 @@ impl BatchEnv {
                 e.reset_within(leg, seed, start_within(self.start, &e.scenario, leg));
                 out.push(i);
             }
-        }
-    }
-
-    /// Sets where new episodes start and starts the current ones again from there,
-    /// same legs and seeds: the first episodes follow the curriculum too.
-    pub fn restart_from(&mut self, start: Option<StartDistance>) {
-        self.start = start;
-        for e in &mut self.envs {
-            let c = e.cut();
-            e.reset_within(c.leg, c.seed, start_within(start, &e.scenario, c.leg));
         }
     }
 

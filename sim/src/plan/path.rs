@@ -49,10 +49,11 @@ impl Path {
         if s <= 0.0 || self.points.len() < 2 {
             return self.clone();
         }
+        // At most len: every vertex from here on lies beyond `s`.
         let k = self.cum.partition_point(|&c| c <= s);
-        let mut points = Vec::with_capacity(self.points.len() - k.min(self.points.len()) + 1);
+        let mut points = Vec::with_capacity(self.points.len() - k + 1);
         points.push(self.point_at(s));
-        points.extend_from_slice(&self.points[k.min(self.points.len())..]);
+        points.extend_from_slice(&self.points[k..]);
         Path::new(points)
     }
 
