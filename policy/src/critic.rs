@@ -1,4 +1,5 @@
-//! The critic Q_phi(z^, a): [z^; a] -> hidden -> hidden -> 1.
+//! The critic Q_phi(z^, a): [z^; a] -> hidden -> hidden -> 1, optionally with a
+//! LayerNorm before each hidden ReLU (`ddpg.critic_norm`).
 
 use crate::nn::{Act, Init, Mlp, Param, Params};
 use crate::real::Real;
@@ -14,12 +15,14 @@ pub struct Critic<T: Real> {
 
 impl<T: Real> Critic<T> {
     pub fn new<R: Rng + ?Sized>(latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
-        Self::named("critic", latent, adim, hidden, rng)
+        Self::named("critic", latent, adim, hidden, false, rng)
     }
 
-    /// A critic whose parameters are named `<name>.*` (the twin is `critic2`).
-    pub fn named<R: Rng + ?Sized>(name: &str, latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
+    /// A critic whose parameters are named `<name>.*` (the twin is `critic2`); `norm`
+    /// adds the LayerNorms, which draw no random numbers.
+    pub fn named<R: Rng + ?Sized>(name: &str, latent: usize, adim: usize, hidden: usize, norm: bool, rng: &mut R) -> Self {
         let body = Mlp::new(name, &[latent + adim, hidden, hidden, 1], Act::Identity, Init::FanIn, Init::Uniform(3e-3), rng);
+        let body = if norm { body.with_norm(name) } else { body };
         Critic { body, latent, adim }
     }
 
@@ -74,10 +77,53 @@ mod tests {
 
     #[test]
     fn critic_parameter_and_input_gradients() {
+        check_critic(false);
+    }
+
+    #[test]
+    fn layer_normed_critic_parameter_and_input_gradients() {
+        check_critic(true);
+    }
+
+    #[test]
+    fn a_layer_normed_critic_normalises_each_hidden_layer_and_keeps_the_plain_ones_weights() {
+        let plain = Critic::<f64>::named("critic", 3, 2, 7, false, &mut rand_pcg::Pcg64Mcg::seed_from_u64(4));
+        let mut normed = Critic::<f64>::named("critic", 3, 2, 7, true, &mut rand_pcg::Pcg64Mcg::seed_from_u64(4));
+        assert_eq!(plain.body.layers, normed.body.layers);
+        let names: Vec<_> = normed.params().iter().skip(plain.params().len()).map(|p| p.name.clone()).collect();
+        assert_eq!(names, ["critic.n0.gamma", "critic.n0.beta", "critic.n1.gamma", "critic.n1.beta"]);
+        // With unit gain and zero bias, each hidden Linear's output is centred and
+        // scaled to unit variance before the ReLU: its output's rows then sum to the
+        // positive half of a zero-mean vector.
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+        let z = DMatrix::from_fn(3, 4, |_, _| rng.random_range(-50.0..50.0));
+        let a = DMatrix::from_fn(2, 4, |_, _| rng.random_range(-1.0..1.0));
+        normed.forward(&z, &a);
+        let h = &normed.body.norms[0];
+        let pre = {
+            let l = &normed.body.layers[0];
+            &l.w.value * normed.body.input() + l.b.as_ref().unwrap().value.column(0) * nalgebra::RowDVector::from_element(4, 1.0)
+        };
+        for (j, col) in pre.column_iter().enumerate() {
+            let m = col.mean();
+            let sd = (col.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / 7.0 + h.eps).sqrt();
+            let want: Vec<f64> = col.iter().map(|v| ((v - m) / sd).max(0.0)).collect();
+            let got = normed.body.hidden_output(0).column(j);
+            for (w, g) in want.iter().zip(got.iter()) {
+                assert!((w - g).abs() < 1e-12, "column {j}: {w} against {g}");
+            }
+        }
+    }
+
+    fn check_critic(norm: bool) {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(9);
-        let mut c = Critic::<f64>::new(3, 2, 7, &mut rng);
+        let mut c = Critic::<f64>::named("critic", 3, 2, 7, norm, &mut rng);
         for v in c.body.layers[2].w.value.iter_mut() {
             *v *= 100.0;
+        }
+        for n in c.body.norms.iter_mut() {
+            n.gamma.value.iter_mut().for_each(|g| *g = rng.random_range(0.5..1.5));
+            n.beta.value.iter_mut().for_each(|b| *b = rng.random_range(-0.2..0.2));
         }
         let z = DMatrix::from_fn(3, 5, |_, _| rng.random_range(-1.0..1.0));
         let a = DMatrix::from_fn(2, 5, |_, _| rng.random_range(-1.0..1.0));

@@ -98,7 +98,7 @@ impl<T: Real> Encoder<T> {
 
     /// Writes parameter gradients from dL/dz^ (no input gradient: e is data).
     pub fn backward(&mut self, dz: &DMatrix<T>) {
-        self.norm.backward(dz, &mut self.du);
+        self.norm.backward(dz, &mut self.du, true);
         // Residual branch: dr = alpha du.
         ensure(&mut self.d1, self.du.nrows(), self.du.ncols());
         crate::kernels::scale_into(self.d1.as_mut_slice(), self.du.as_slice(), self.alpha);

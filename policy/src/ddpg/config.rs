@@ -56,11 +56,16 @@ pub struct DdpgConfig {
     /// and the TD target bootstraps gamma^n ahead (n-step returns; 1: eq. 6, the
     /// paper's; 3 by default, docs/training.md).
     pub n_step: u8,
+    /// A LayerNorm before each hidden ReLU of the critics (and their targets): the
+    /// last hidden layer's output is then bounded whatever the input, and so is Q,
+    /// however far from the data the actor asks (Ball et al., 2023, RLPD).
+    /// `false` is the paper's critic.
+    pub critic_norm: bool,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3, critic_norm: false }
     }
 }
 

@@ -91,9 +91,9 @@ impl<T: Real> Ddpg<T> {
         let f = design.feature_dim(&arch);
         let encoder = design.encoder.then(|| Encoder::new(arch.zdim(), arch.adim, arch.latent, design.gated, arch.alpha, &mut rng));
         let actor = Actor::new(f, arch.hidden, arch.adim, design.beta, &mut rng);
-        let critic = Critic::new(f, arch.adim, arch.hidden, &mut rng);
+        let critic = Critic::named("critic", f, arch.adim, arch.hidden, cfg.critic_norm, &mut rng);
         // Drawn last, so the other networks start as they do without a twin.
-        let critic2 = cfg.twin_critic.then(|| Critic::named("critic2", f, arch.adim, arch.hidden, &mut rng));
+        let critic2 = cfg.twin_critic.then(|| Critic::named("critic2", f, arch.adim, arch.hidden, cfg.critic_norm, &mut rng));
         let e = || DMatrix::zeros(0, 0);
         Ddpg {
             critic2_t: critic2.clone(),
@@ -697,8 +697,14 @@ mod tests {
 
     #[test]
     fn actor_step_leaves_the_encoder_alone() {
+        for critic_norm in [false, true] {
+            actor_step_leaves_the_encoder_alone_with(DdpgConfig { critic_norm, ..Default::default() });
+        }
+    }
+
+    fn actor_step_leaves_the_encoder_alone_with(cfg: DdpgConfig) {
         let arch = small(Variant::Full);
-        let mut d = Ddpg::<f64>::new(arch.clone(), DdpgConfig::default(), 1);
+        let mut d = Ddpg::<f64>::new(arch.clone(), cfg, 1);
         d.load_batch(&batch(&arch, 16, 2));
         d.critic_step_grads();
         let enc_grads: Vec<DMatrix<f64>> = d.encoder.as_ref().unwrap().params().iter().map(|p| p.grad.clone()).collect();

@@ -132,18 +132,21 @@ mod tests {
 
     #[test]
     fn resumed_learner_continues_bit_for_bit() {
-        for variant in [Variant::Full, Variant::NoDr] {
+        let normed = DdpgConfig { critic_norm: true, ..Default::default() };
+        for (variant, cfg) in [(Variant::Full, DdpgConfig::default()), (Variant::NoDr, DdpgConfig::default()), (Variant::Full, normed)] {
             let arch = Arch { variant, obs: ObsConfig { sectors: 3, ..Default::default() }, latent: 8, hidden: 16, ..Arch::default() };
-            let mut a = Ddpg::<f32>::new(arch.clone(), DdpgConfig::default(), 9);
+            let mut a = Ddpg::<f32>::new(arch.clone(), cfg.clone(), 9);
             for k in 0..5 {
                 a.update(&batch(&arch, 32, k));
             }
             let bytes = a.export_checkpoint(5, &[("rng", "x".into())]).to_safetensors();
             let mut b = Ddpg::<f32>::from_checkpoint(&Bundle::from_safetensors(&bytes).unwrap(), &arch).unwrap();
+            assert_eq!(b.cfg, cfg);
+            assert_eq!(b.critic2_t.as_ref().unwrap().body.norms.len(), if cfg.critic_norm { 2 } else { 0 });
             for k in 5..10 {
                 let sa = a.update(&batch(&arch, 32, k));
                 let sb = b.update(&batch(&arch, 32, k));
-                assert_eq!(sa, sb, "{variant:?} update {k}");
+                assert_eq!(sa, sb, "{variant:?} critic_norm {} update {k}", cfg.critic_norm);
             }
             assert_eq!(a.export_checkpoint(10, &[]).checksum(), b.export_checkpoint(10, &[]).checksum());
         }

@@ -163,5 +163,7 @@ pub fn sum_sq<T: Real>(x: &[T]) -> T {
 
 mod matvec;
 mod narrow;
+mod norm;
 pub use matvec::gemv;
 pub use narrow::{narrow_columns, narrow_t_cols};
+pub use norm::{layer_norm, layer_norm_backward, layer_norm_param_grads};

@@ -1,6 +1,7 @@
 //! Layer normalisation over the features of each sample (each column).
 
 use super::{Param, Params};
+use crate::kernels;
 use crate::linalg::ensure;
 use crate::real::Real;
 use nalgebra::DMatrix;
@@ -30,45 +31,19 @@ impl<T: Real> LayerNorm<T> {
         ensure(y, n, b);
         ensure(&mut self.xhat, n, b);
         self.inv_std.resize(b, T::zero());
-        let nf = T::f(n as f64);
         let (g, be) = (self.gamma.value.as_slice(), self.beta.value.as_slice());
-        let cols = x.as_slice().chunks_exact(n).zip(self.xhat.as_mut_slice().chunks_exact_mut(n)).zip(y.as_mut_slice().chunks_exact_mut(n));
-        for (j, ((xc, xh), yc)) in cols.enumerate() {
-            let mean = xc.iter().copied().sum::<T>() / nf;
-            let var = xc.iter().map(|v| (*v - mean) * (*v - mean)).sum::<T>() / nf;
-            let inv = T::one() / (var + self.eps).sqrt();
-            self.inv_std[j] = inv;
-            for i in 0..n {
-                xh[i] = (xc[i] - mean) * inv;
-                yc[i] = g[i] * xh[i] + be[i];
-            }
-        }
+        kernels::layer_norm(x.as_slice(), self.xhat.as_mut_slice(), y.as_mut_slice(), &mut self.inv_std, g, be, self.eps);
     }
 
-    /// Writes dgamma, dbeta and dL/dx.
-    pub fn backward(&mut self, dy: &DMatrix<T>, dx: &mut DMatrix<T>) {
-        let (n, b) = (dy.nrows(), dy.ncols());
-        self.gamma.grad.as_mut_slice().fill(T::zero());
-        self.beta.grad.as_mut_slice().fill(T::zero());
-        ensure(dx, n, b);
-        let nf = T::f(n as f64);
-        let g = self.gamma.value.as_slice();
-        let (gg, gb) = (self.gamma.grad.as_mut_slice(), self.beta.grad.as_mut_slice());
-        let cols = dy.as_slice().chunks_exact(n).zip(self.xhat.as_slice().chunks_exact(n)).zip(dx.as_mut_slice().chunks_exact_mut(n));
-        for (j, ((d, xh), o)) in cols.enumerate() {
-            let (mut s1, mut s2) = (T::zero(), T::zero());
-            for i in 0..n {
-                gg[i] += d[i] * xh[i];
-                gb[i] += d[i];
-                let dxh = d[i] * g[i];
-                s1 += dxh;
-                s2 += dxh * xh[i];
-            }
-            let k = self.inv_std[j] / nf;
-            for i in 0..n {
-                o[i] = k * (nf * d[i] * g[i] - s1 - xh[i] * s2);
-            }
+    /// Writes dL/dx, and dgamma and dbeta when `weight_grads` (overwritten, as
+    /// `Linear::backward` does; left alone otherwise, so that differentiating through
+    /// a network without training it keeps its gradients).
+    pub fn backward(&mut self, dy: &DMatrix<T>, dx: &mut DMatrix<T>, weight_grads: bool) {
+        ensure(dx, dy.nrows(), dy.ncols());
+        if weight_grads {
+            kernels::layer_norm_param_grads(dy.as_slice(), self.xhat.as_slice(), self.gamma.grad.as_mut_slice(), self.beta.grad.as_mut_slice());
         }
+        kernels::layer_norm_backward(dy.as_slice(), self.xhat.as_slice(), dx.as_mut_slice(), &self.inv_std, self.gamma.value.as_slice());
     }
 }
 

@@ -1,7 +1,8 @@
-//! Stacks of Linear + ReLU with a chosen output activation; caches its activations
-//! so that `backward` can follow `forward`.
+//! Stacks of Linear + ReLU with a chosen output activation, optionally with a
+//! LayerNorm between each hidden Linear and its ReLU; caches its activations so that
+//! `backward` can follow `forward`.
 
-use super::{Act, Init, Linear, Param, Params};
+use super::{Act, Init, LayerNorm, Linear, Param, Params};
 use crate::linalg::ensure;
 use crate::real::Real;
 use nalgebra::DMatrix;
@@ -17,6 +18,12 @@ pub struct Mlp<T: Real> {
     grads: Vec<DMatrix<T>>,
     /// The partial input gradient of `backward_rows`.
     part: DMatrix<T>,
+    /// One per hidden layer, or none: Linear -> LayerNorm -> ReLU (`with_norm`).
+    pub norms: Vec<LayerNorm<T>>,
+    /// With norms: each hidden Linear's output before its norm, and the gradient
+    /// there.
+    pre: Vec<DMatrix<T>>,
+    dpre: DMatrix<T>,
 }
 
 impl<T: Real> Mlp<T> {
@@ -26,7 +33,15 @@ impl<T: Real> Mlp<T> {
         let layers = (0..n)
             .map(|i| Linear::new(&format!("{name}.l{i}"), sizes[i], sizes[i + 1], true, if i + 1 == n { last } else { init }, rng))
             .collect();
-        Mlp { layers, out_act, acts: vec![DMatrix::zeros(0, 0); n + 1], grads: vec![DMatrix::zeros(0, 0); n + 1], part: DMatrix::zeros(0, 0) }
+        Mlp { layers, out_act, acts: vec![DMatrix::zeros(0, 0); n + 1], grads: vec![DMatrix::zeros(0, 0); n + 1], part: DMatrix::zeros(0, 0), norms: Vec::new(), pre: Vec::new(), dpre: DMatrix::zeros(0, 0) }
+    }
+
+    /// A LayerNorm (named `<name>.n<i>`) after each hidden Linear, before its ReLU.
+    pub fn with_norm(mut self, name: &str) -> Self {
+        let hidden = self.layers.len() - 1;
+        self.norms = (0..hidden).map(|i| LayerNorm::new(&format!("{name}.n{i}"), self.layers[i].outputs())).collect();
+        self.pre = vec![DMatrix::zeros(0, 0); hidden];
+        self
     }
 
     pub fn inputs(&self) -> usize {
@@ -55,6 +70,12 @@ impl<T: Real> Mlp<T> {
         let n = self.layers.len();
         for i in 0..n {
             let (head, tail) = self.acts.split_at_mut(i + 1);
+            if i + 1 < n && !self.norms.is_empty() {
+                self.layers[i].forward(&head[i], &mut self.pre[i]);
+                self.norms[i].forward(&self.pre[i], &mut tail[0]);
+                Act::Relu.forward_inplace(&mut tail[0]);
+                continue;
+            }
             let act = if i + 1 == n { self.out_act } else { Act::Relu };
             self.layers[i].forward_act(&head[i], &mut tail[0], act);
         }
@@ -63,6 +84,11 @@ impl<T: Real> Mlp<T> {
 
     pub fn output(&self) -> &DMatrix<T> {
         self.acts.last().unwrap()
+    }
+
+    /// Hidden layer i's output, after its ReLU.
+    pub fn hidden_output(&self, i: usize) -> &DMatrix<T> {
+        &self.acts[i + 1]
     }
 
     pub fn input(&self) -> &DMatrix<T> {
@@ -99,8 +125,8 @@ impl<T: Real> Mlp<T> {
         &self.part
     }
 
-    /// Backwards through every layer but the first: leaves dL/d(output of layer 0)
-    /// in grads[1].
+    /// Backwards through every layer but the first: leaves dL/d(output of layer 0's
+    /// Linear) in grads[1].
     fn backward_hidden(&mut self, dout: &DMatrix<T>, weight_grads: bool) {
         let n = self.layers.len();
         let top = &mut self.grads[n];
@@ -111,15 +137,22 @@ impl<T: Real> Mlp<T> {
             let (below, above) = self.grads.split_at_mut(i + 1);
             self.layers[i].backward(&self.acts[i], &above[0], Some(&mut below[i]), weight_grads);
             Act::Relu.backward_inplace(&self.acts[i], &mut below[i]);
+            if let Some(norm) = self.norms.get_mut(i - 1) {
+                norm.backward(&below[i], &mut self.dpre, weight_grads);
+                std::mem::swap(&mut below[i], &mut self.dpre);
+            }
         }
     }
 }
 
+/// Layers first, then the norms, so that a stack without norms keeps its order.
 impl<T: Real> Params<T> for Mlp<T> {
     fn params(&self) -> Vec<&Param<T>> {
-        self.layers.iter().flat_map(|l| l.params()).collect()
+        let norms = self.norms.iter().flat_map(|l| l.params());
+        self.layers.iter().flat_map(|l| l.params()).chain(norms).collect()
     }
     fn params_mut(&mut self) -> Vec<&mut Param<T>> {
-        self.layers.iter_mut().flat_map(|l| l.params_mut()).collect()
+        let norms = self.norms.iter_mut().flat_map(|l| l.params_mut());
+        self.layers.iter_mut().flat_map(|l| l.params_mut()).chain(norms).collect()
     }
 }

@@ -20,6 +20,9 @@ pub struct LearnerBench {
     /// it (the default here) the update is the peer's: one critic, eq. 6 exactly.
     #[arg(long)]
     twin: bool,
+    /// With a LayerNorm before each hidden ReLU of the critics (`ddpg.critic_norm`).
+    #[arg(long)]
+    critic_norm: bool,
     #[arg(long)]
     json: bool,
 }
@@ -51,7 +54,7 @@ pub fn run(b: LearnerBench) -> Result<()> {
     navrl_policy::linalg::set_kernel(kernel);
     let arch = b.arch.arch()?;
     let (twin_critic, target_noise) = if b.twin { (true, 0.2) } else { (false, 0.0) };
-    let cfg = navrl_policy::DdpgConfig { batch: b.batch, twin_critic, target_noise, ..Default::default() };
+    let cfg = navrl_policy::DdpgConfig { batch: b.batch, twin_critic, target_noise, critic_norm: b.critic_norm, ..Default::default() };
     let mut d = navrl_policy::Ddpg::<f32>::new(arch.clone(), cfg, 0);
     let batch = random_batch(&arch, b.batch, 1);
     for _ in 0..20 {
@@ -70,7 +73,7 @@ pub fn run(b: LearnerBench) -> Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "learner", "updates_per_s": (ups * 10.0).round() / 10.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "batch": b.batch, "kernel": b.gemm, "twin_critic": b.twin, "updates": n, "seconds": dt})
+        serde_json::json!({"bench": "learner", "updates_per_s": (ups * 10.0).round() / 10.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "batch": b.batch, "kernel": b.gemm, "twin_critic": b.twin, "critic_norm": b.critic_norm, "updates": n, "seconds": dt})
     );
     Ok(())
 }

@@ -36,7 +36,7 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
 /// The paper's replay table (Table 4), a tenth of navrl's.
@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 15] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "default", "tiny"];
+const PRESETS: [&str; 16] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -182,6 +182,9 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // preset's row was `curriculum`, starting 1 m from the goal, against a default
         // without it) against the paper's episodes, every one from its leg's start.
         "curriculum" => vec![full(), no_curriculum(), dwa()],
+        // Against the collisions: a LayerNorm before each hidden ReLU of the critics, so
+        // that their values stay bounded for actions the data never took.
+        "critic" => vec![full(), departure("critic-norm", "a LayerNorm before each hidden ReLU of both critics (ddpg.critic_norm, off by default)", |c| c.ddpg.critic_norm = true), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
