@@ -1,6 +1,6 @@
 //! `navrl experiment` end to end on the tiny preset: two rows, two seeds, seconds of
 //! training each. The report, its figures and CSVs are written, and a second
-//! invocation skips every finished run.
+//! invocation skips every finished run. A killed experiment stops its training run.
 
 mod util;
 
@@ -49,4 +49,50 @@ fn tiny_experiment_writes_the_report_and_resumes() {
     // Another budget into the same directory is refused, not mixed in.
     let o = navrl().args(["experiment", "--preset", "tiny", "--seeds", "1", "--minutes", "0.2", "--test-scenarios", "1", "--eval-every-env-steps", "10000", "--eval-scenarios", "1", "--out", out.to_str().unwrap()]).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("another budget"), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// The parent pid of `pid` and its state letter, from /proc (None once it is reaped).
+fn parent_and_state(pid: u32) -> Option<(u32, char)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) S ppid ...": comm may hold spaces, so split after its last ')'.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let mut f = rest.split(' ');
+    let state = f.next()?.chars().next()?;
+    Some((f.next()?.parse().ok()?, state))
+}
+
+#[test]
+fn a_killed_experiment_takes_its_training_run_with_it() {
+    use std::time::{Duration, Instant};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let mut exp = navrl()
+        .args(["experiment", "--preset", "tiny", "--seeds", "1", "--minutes", "5", "--test-scenarios", "1", "--eval-every-env-steps", "10000", "--eval-scenarios", "1", "--out", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let child = loop {
+        let found = std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).find(|p| parent_and_state(*p).is_some_and(|(pp, _)| pp == exp.id()));
+        if let Some(p) = found {
+            break p;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "navrl experiment started no training run");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // Training has begun once the child writes its run directory.
+    while !out.join("runs/full-s1").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "the training run wrote no directory");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    exp.kill().unwrap();
+    exp.wait().unwrap();
+    let t1 = Instant::now();
+    // Gone, or a zombie where nothing reaps orphans: either way no longer running.
+    while parent_and_state(child).is_some_and(|(_, s)| s != 'Z') {
+        assert!(t1.elapsed() < Duration::from_secs(120), "the training run {child} outlived its experiment by two minutes");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(!out.join("runs/full-s1/budget.json").exists(), "a run stopped so must not look finished");
 }

@@ -255,7 +255,9 @@ fn train(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
     let log_path = out.join("logs").join(format!("{name}.log"));
     let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
     let exe = std::env::current_exe().context("finding the navrl executable")?;
-    let status = std::process::Command::new(exe)
+    let mut cmd = std::process::Command::new(exe);
+    stop_with_parent(&mut cmd);
+    let status = cmd
         .args(["train", "--quiet", "--name", name, "--config"])
         .arg(&cfg_path)
         .arg("--runs-dir")
@@ -267,6 +269,30 @@ fn train(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
     anyhow::ensure!(status.success(), "navrl train for {name} failed ({status}); its log is {}", log_path.display());
     anyhow::ensure!(dir.join("summary.json").exists(), "navrl train for {name} wrote no summary.json; its log is {}", log_path.display());
     Ok(())
+}
+
+/// The child gets a SIGTERM when this process dies, however it dies: an orphaned run
+/// would go on using the CPU and writing into the run directory that the next
+/// invocation clears and trains again (a run stopped so has no budget.json, so it is
+/// retrained, not reused).
+fn stop_with_parent(cmd: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: getpid is called before the fork; the closure runs in the child between
+    // fork and exec, where prctl, getppid and _exit are async-signal-safe, and it
+    // allocates nothing.
+    let parent = unsafe { libc::getpid() };
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died before the prctl: the signal will never come.
+            if libc::getppid() != parent {
+                libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
 }
 
 /// Evaluates a finished run (its `policy.safetensors`, chosen on validation).
