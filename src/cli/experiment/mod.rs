@@ -274,7 +274,8 @@ fn train(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> {
 /// The child gets a SIGTERM when this process dies, however it dies: an orphaned run
 /// would go on using the CPU and writing into the run directory that the next
 /// invocation clears and trains again (a run stopped so has no budget.json, so it is
-/// retrained, not reused).
+/// retrained, not reused). Linux sends it when the forking thread ends: `run` trains
+/// on the main thread.
 fn stop_with_parent(cmd: &mut std::process::Command) {
     use std::os::unix::process::CommandExt;
     // SAFETY: getpid is called before the fork; the closure runs in the child between
