@@ -14,10 +14,6 @@ pub struct Critic<T: Real> {
 }
 
 impl<T: Real> Critic<T> {
-    pub fn new<R: Rng + ?Sized>(latent: usize, adim: usize, hidden: usize, rng: &mut R) -> Self {
-        Self::named("critic", latent, adim, hidden, false, rng)
-    }
-
     /// A critic whose parameters are named `<name>.*` (the twin is `critic2`); `norm`
     /// adds the LayerNorms, which draw no random numbers.
     pub fn named<R: Rng + ?Sized>(name: &str, latent: usize, adim: usize, hidden: usize, norm: bool, rng: &mut R) -> Self {

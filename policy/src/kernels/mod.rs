@@ -147,18 +147,25 @@ dispatch! {
     }
 }
 
-/// Sum of squares (gradient norms).
-#[inline]
-pub fn sum_sq<T: Real>(x: &[T]) -> T {
+/// Sum of f(x) over x, in eight lanes: one running sum is a chain of dependent adds
+/// that does not vectorise.
+#[inline(always)]
+fn sum8<T: Real>(x: &[T], f: impl Fn(T) -> T) -> T {
     let mut acc = [T::zero(); 8];
     let chunks = x.chunks_exact(8);
     let rest = chunks.remainder();
     for c in chunks {
         for l in 0..8 {
-            acc[l] += c[l] * c[l];
+            acc[l] += f(c[l]);
         }
     }
-    acc.iter().copied().sum::<T>() + rest.iter().map(|v| *v * *v).sum::<T>()
+    acc.iter().copied().sum::<T>() + rest.iter().map(|v| f(*v)).sum::<T>()
+}
+
+/// Sum of squares (gradient norms).
+#[inline]
+pub fn sum_sq<T: Real>(x: &[T]) -> T {
+    sum8(x, |v| v * v)
 }
 
 mod matvec;

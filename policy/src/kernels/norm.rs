@@ -1,22 +1,9 @@
 //! LayerNorm over each column of a column-major matrix. A column's sums run in eight
-//! lanes, so that they vectorise: one running sum is a chain of dependent adds, which
-//! made an update with a normed critic a third slower.
+//! lanes (`sum8`): with one running sum an update with a normed critic was a third
+//! slower.
 
+use super::sum8;
 use crate::real::Real;
-
-/// Sum of f(x) over x, in eight lanes.
-#[inline(always)]
-fn sum8<T: Real>(x: &[T], f: impl Fn(T) -> T) -> T {
-    let mut acc = [T::zero(); 8];
-    let chunks = x.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for l in 0..8 {
-            acc[l] += f(c[l]);
-        }
-    }
-    acc.iter().copied().sum::<T>() + rest.iter().map(|v| f(*v)).sum::<T>()
-}
 
 /// (sum d g, sum d g h), in eight lanes.
 #[inline(always)]
