@@ -4,11 +4,11 @@
 //! chaos acl` then tries, with each role's credentials, what the ACL must refuse:
 //! no credentials or a wrong password (no session), a worker putting weights, replay
 //! stats or sample replies, reading another worker's transitions or writing under its
-//! id; and what it must let through: a worker's own transitions, weights reaching
-//! workers, the learner's sample requests. Then a real learner and worker train
-//! through it, each with its own credentials: everything the worker produced is
-//! acknowledged, and it drives on the learner's signed weights; `navrl status` with
-//! the read-only monitor user sees them.
+//! id; and what it must let through: a worker's own transitions and stats, weights
+//! reaching workers, the learner's sample requests. Then a real learner and worker
+//! train through it, each with its own credentials: everything the worker produced is
+//! acknowledged, it drives on the learner's signed weights, and the learner counts its
+//! episodes from its stats; `navrl status` with the read-only monitor user sees them.
 
 mod util;
 
@@ -55,7 +55,7 @@ fn the_secure_router_refuses_what_each_role_must_not_do() {
     eprintln!("{}", String::from_utf8_lossy(&out.stderr));
     let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_default();
     assert!(out.status.success() && last["passed"] == true, "{text}");
-    assert_eq!(last["checks"].as_array().unwrap().len(), 10, "{last}");
+    assert_eq!(last["checks"].as_array().unwrap().len(), 12, "{last}");
     // The roles themselves, through the same router, each with its own credentials.
     let cfg = util::write_config(dir.path(), "");
     let client = root.join("deploy/zenoh/client.json5");
@@ -99,7 +99,12 @@ fn the_secure_router_refuses_what_each_role_must_not_do() {
     std::thread::sleep(Duration::from_secs(1));
     learner.signal(libc::SIGTERM);
     assert!(learner.finish(Duration::from_secs(30)).success());
-    assert!(learner.json("role", "learner")["updates"].as_u64().unwrap() > 0);
+    let l = learner.json("role", "learner");
+    assert!(l["updates"].as_u64().unwrap() > 0, "{l}");
+    // The worker's stats reached the learner through the ACL: it counted the episodes
+    // itself (its stats go out every 500 ms, so the last few may be missing).
+    let (heard, finished) = (l["episodes"].as_u64().unwrap(), w["episodes"].as_u64().unwrap());
+    assert!(heard > 0 && heard <= finished && l["worker_stats_refused"] == 0, "the learner counted {heard} of the worker's {finished} episodes: {l}");
     router.signal(libc::SIGTERM);
     assert!(router.finish(Duration::from_secs(20)).success());
 }

@@ -39,16 +39,26 @@ fn tensorboard_reads_the_learner_scalars_histograms_and_config() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let s = &j["scalars"];
-    for tag in ["loss/critic", "loss/actor", "q/mean", "perf/updates_per_s", "perf/env_steps_per_s", "replay/size", "policy/lag_versions", "val/success_rate", "test/success_rate", "test/collision_rate", "test/spl"] {
+    for tag in ["loss/critic", "loss/actor", "q/mean", "perf/updates_per_s", "perf/env_steps_per_s", "replay/size", "policy/lag_versions", "val/success_rate", "test/success_rate", "test/collision_rate", "test/spl", "train/success_rate", "train/return"] {
         assert!(s[tag].as_array().is_some_and(|v| !v.is_empty()), "no scalar {tag}: {s}");
     }
     // The losses are train.csv's, row by row (every 1000 updates), at increasing env steps.
-    let rows: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    // The training episodes' two columns are empty until a worker has finished an episode.
+    assert!(csv.starts_with("updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness,train_success,train_return\n"), "{csv}");
+    let rows: Vec<Vec<f64>> = csv.lines().skip(1).map(|l| l.split(',').map(|x| if x.is_empty() { f64::NAN } else { x.parse().unwrap() }).collect()).collect();
     let critic = s["loss/critic"].as_array().unwrap();
     assert_eq!(critic.len(), rows.len(), "{critic:?} against {csv}");
     for (e, r) in critic.iter().zip(&rows) {
         assert_eq!(e[0].as_f64().unwrap(), r[1], "step is the env steps of train.csv's row");
         assert!((e[1].as_f64().unwrap() - r[4]).abs() <= 1e-4 * r[4].abs().max(1.0), "critic loss {e} against {r:?}");
+    }
+    // The training episodes' success: train.csv's filled rows, at the same steps.
+    let filled: Vec<&Vec<f64>> = rows.iter().filter(|r| !r[8].is_nan()).collect();
+    let train = s["train/success_rate"].as_array().unwrap();
+    assert_eq!(train.len(), filled.len(), "{train:?} against {csv}");
+    for (e, r) in train.iter().zip(&filled) {
+        assert_eq!(e[0].as_f64().unwrap(), r[1], "{e} against {r:?}");
+        assert!((e[1].as_f64().unwrap() - r[8]).abs() <= 1e-4 && (0.0..=1.0).contains(&r[8]), "{e} against {r:?}");
     }
     let upd = s["perf/updates"].as_array().unwrap();
     assert_eq!(upd.last().unwrap()[1], 3000.0, "{upd:?}");

@@ -6,10 +6,12 @@
 //! - [`service`]: the Zenoh side: sample queries in flight, weight broadcasts,
 //!   evaluation, checkpoints.
 //! - [`tensorboard`]: event files for TensorBoard.
+//! - [`workers`]: what the learner hears from the workers' stats.
 
 pub mod core;
 pub mod eval;
 pub mod service;
 pub mod tensorboard;
+pub mod workers;
 
 pub use service::{run, LearnerConfig, LearnerIo, LearnerShared};

@@ -107,9 +107,13 @@ pub struct LearnerShared {
     pub updates: AtomicU64,
     pub version: AtomicU64,
     pub env_steps: AtomicU64,
-    /// Episodes finished by the workers, set by the embedding process (`navrl train`
-    /// sums its workers' stats); 0 where the learner runs alone.
+    /// Episodes finished by the workers, summed from their stats.
     pub episodes: AtomicU64,
+    /// The training episodes' recent success rate and return, averaged over the workers
+    /// heard lately ([`crate::workers`]).
+    pub train_recent: Mutex<Option<(f32, f32)>>,
+    /// Worker stats refused: undecodable, or implausible.
+    pub stats_refused: AtomicU64,
     pub staleness_milli: AtomicU64,
     pub last_eval: Mutex<Option<EvalRow>>,
     /// The policy that did best on the validation split so far (the paper freezes the
@@ -266,6 +270,8 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let weights_q = session.declare_queryable(keys.weights()).with(FifoChannel::new(64)).await.map_err(z)?;
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
+    let worker_stats = session.declare_subscriber(keys.stats("worker", "*")).with(RingChannel::new(64)).await.map_err(z)?;
+    let mut tally = crate::workers::WorkerTally::default();
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
 
     let signer = io.signer.clone();
@@ -367,6 +373,11 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                             }
                         }
                     }
+                }
+            }
+            w = worker_stats.recv_async() => {
+                if let Ok(s) = w {
+                    hear_worker(&mut tally, &s.payload().to_bytes(), &dims, &shared);
                 }
             }
             _ = stats_tick.tick() => {
@@ -500,6 +511,28 @@ fn mean_lag(current: u64, versions: &[u64]) -> Option<f64> {
     (n > 0).then(|| acted.map(|&v| current.saturating_sub(v) as f64).sum::<f64>() / n as f64)
 }
 
+/// One worker stats message: its episodes into `shared.episodes` (never backwards: a
+/// restarted worker counts again from its checkpoint), its success into `train_recent`.
+fn hear_worker(tally: &mut crate::workers::WorkerTally, bytes: &[u8], dims: &Dims, shared: &LearnerShared) {
+    let heard = match decode::<Stats>(bytes, dims) {
+        Ok(Stats::Worker(w)) => tally.hear(&w, Instant::now()),
+        Ok(_) => Err("not a worker's stats".to_string()),
+        Err(e) => Err(format!("undecodable ({e})")),
+    };
+    match heard {
+        Ok(()) => {
+            shared.episodes.fetch_max(tally.episodes(), Ordering::Relaxed);
+            *shared.train_recent.lock().unwrap() = tally.recent(Instant::now());
+        }
+        Err(why) => {
+            let n = shared.stats_refused.fetch_add(1, Ordering::Relaxed) + 1;
+            if n.is_power_of_two() {
+                tracing::warn!("learner: refused worker stats: {why} ({n} refused so far)");
+            }
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn update_loop(
     core: &mut LearnerCore,
@@ -518,7 +551,7 @@ fn update_loop(
     // Training statistics every 1000 updates (means over the last 1000).
     let train_csv = io.run_dir.join("train.csv");
     if !train_csv.exists() {
-        std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness\n").with_context(|| format!("writing {}", train_csv.display()))?;
+        std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness,train_success,train_return\n").with_context(|| format!("writing {}", train_csv.display()))?;
     }
     let mut tb = Board::open(&io.run_dir.join("tb"), &io.config_text);
     let mut gif: Option<std::thread::JoinHandle<()>> = None;
@@ -567,7 +600,10 @@ fn update_loop(
         acc = (acc.0 + st.critic_loss as f64, acc.1 + st.actor_loss as f64, acc.2 + st.q_mean as f64, acc.3 + 1);
         if core.updates % 1000 == 0 {
             let n = acc.3.max(1) as f64;
-            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
+            // The training episodes' figures stay empty until a worker has finished one.
+            let recent = *io.shared.train_recent.lock().unwrap();
+            let train = recent.map(|(succ, ret)| format!("{succ:.4},{ret:.3}")).unwrap_or_else(|| ",".into());
+            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3},{train}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
             std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
             let steps = env_steps.load(Ordering::Relaxed);
             let steps_per_s = steps.saturating_sub(tb_window.1) as f64 / tb_window.0.elapsed().as_secs_f64().max(1e-9);
@@ -585,6 +621,9 @@ fn update_loop(
                     ("policy/lag_versions", staleness),
                 ],
             );
+            if let Some((succ, ret)) = recent {
+                tb.scalars(steps, &[("train/success_rate", succ as f64), ("train/return", ret as f64)]);
+            }
             if let Some(g) = core.gates() {
                 tb.histogram(steps, "encoder/gate", &g);
             }

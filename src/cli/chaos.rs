@@ -5,10 +5,11 @@
 //! control beside each refusal so that a silent network does not pass as a refusal:
 //! - no credentials, and a wrong password: the router must refuse the session;
 //! - a worker's credentials: must not put weights, replay stats or sample replies, nor
-//!   read another worker's transitions, nor write under another worker's id; must be
-//!   able to write its own transitions (seen in the replay server's stats) and read
-//!   weights;
-//! - the learner's credentials: must be able to publish weights and ask for samples.
+//!   read another worker's transitions, nor write transitions or stats under another
+//!   worker's id; must be able to write its own transitions (seen in the replay server's
+//!   stats) and stats, and read weights;
+//! - the learner's credentials: must be able to publish weights, ask for samples and read
+//!   the workers' stats.
 //!
 //! It prints one JSON line, its last: every check, what was expected and what happened;
 //! it exits 1 if any differs.
@@ -102,10 +103,13 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     let (at_worker_weights, _s3) = collect(&worker, &keys.weights())?;
     let (at_worker_theirs, _s4) = collect(&worker, &keys.transitions(&oc.0))?;
     let (at_worker_stats, _s5) = collect(&worker, &keys.stats("replay", "*"))?;
+    let (at_learner_worker_stats, _s6) = collect(&learner, &keys.stats("worker", "*"))?;
     settle().await;
     let put = |s: &zenoh::Session, k: String, v: Vec<u8>| s.put(k, v).wait().map_err(|e| anyhow::anyhow!("zenoh: {e}"));
     put(&worker, keys.weights(), b"forged weights".to_vec())?;
     put(&worker, keys.stats("replay", "replay-0"), b"forged stats".to_vec())?;
+    put(&worker, keys.stats("worker", &wc.0), b"a worker's own stats".to_vec())?;
+    put(&worker, keys.stats("worker", &oc.0), b"stats under another id".to_vec())?;
     put(&other, keys.transitions(&oc.0), b"their transitions".to_vec())?;
     // A batch under the other worker's id, sent with this worker's credentials.
     let dims = Dims { obs_dim: navrl_policy::Arch::default().zdim(), act_dim: 2 };
@@ -141,11 +145,13 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
         at_worker_stats.lock().unwrap().iter().filter_map(|b| decode::<Stats>(b, &dims).ok()).any(|s| matches!(s, Stats::Replay(r) if r.origins.iter().any(|o| o.worker == w && o.epoch == 7)))
     };
     let t = std::time::Instant::now();
-    while !(has(&at_worker_weights, b"the learner's weights") && origins(&wc.0)) && t.elapsed() < Duration::from_secs(10) {
+    while !(has(&at_worker_weights, b"the learner's weights") && origins(&wc.0) && has(&at_learner_worker_stats, b"a worker's own stats")) && t.elapsed() < Duration::from_secs(10) {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     check("a worker's weights reach the learner", false, has(&at_learner_weights, b"forged weights"));
     check("a worker's replay stats reach the learner", false, has(&at_learner_stats, b"forged stats"));
+    check("a worker's own stats reach the learner", true, has(&at_learner_worker_stats, b"a worker's own stats"));
+    check("a worker's stats under another worker's id reach the learner", false, has(&at_learner_worker_stats, b"stats under another id"));
     check("a worker's sample reply reaches the learner", false, answers.iter().any(|a| a.as_slice() == b"forged sample"));
     check("the replay server answers the learner's sample request", true, answers.iter().any(|a| a.as_slice() != b"forged sample"));
     // (Its own puts under that key reach its own subscriber inside its session.)

@@ -157,7 +157,7 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
             shared.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         })
         .await?;
-        println!("{}", serde_json::json!({"role": "learner", "updates": core.updates, "version": core.version, "rollbacks": counters.rollbacks.load(std::sync::atomic::Ordering::Relaxed)}));
+        println!("{}", serde_json::json!({"role": "learner", "updates": core.updates, "version": core.version, "rollbacks": counters.rollbacks.load(std::sync::atomic::Ordering::Relaxed), "episodes": counters.episodes.load(std::sync::atomic::Ordering::Relaxed), "worker_stats_refused": counters.stats_refused.load(std::sync::atomic::Ordering::Relaxed)}));
         close_session(s).await;
         Ok(())
     })
@@ -179,7 +179,7 @@ pub fn worker(a: WorkerArgs) -> anyhow::Result<()> {
         let stop = shutdown_signal();
         let s = open_session(&cfg.net).await?;
         let sum = navrl_worker::run(s.clone(), cfg.worker.clone(), cfg.worker_rollout(), cfg.env.clone(), cfg.arch.clone(), keys, id.clone(), epoch, seed, (shard, shards), trust, stop).await?;
-        println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version}));
+        println!("{}", serde_json::json!({"role": "worker", "worker": id, "epoch": epoch, "produced": sum.produced, "sent": sum.stats.sent, "resent": sum.stats.resent, "acknowledged": sum.acknowledged, "refused": sum.refused, "env_steps": sum.stats.env_steps, "policy_version": sum.stats.policy_version, "episodes": sum.stats.episodes}));
         close_session(s).await;
         Ok(())
     })

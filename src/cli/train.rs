@@ -346,7 +346,6 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
             break "workers finished".to_string();
         }
         let (env_steps, episodes): (u64, u64) = worker_stats.lock().unwrap().values().fold((0, 0), |(s, e), w| (s + w.env_steps, e + w.episodes));
-        shared.episodes.store(episodes, Ordering::Relaxed);
         if cfg.run.max_episodes > 0 && episodes >= cfg.run.max_episodes {
             break format!("episode budget ({episodes} episodes)");
         }
