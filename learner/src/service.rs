@@ -381,6 +381,8 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                 }
             }
             _ = stats_tick.tick() => {
+                // Also when no worker speaks: the silent ones' success expires.
+                *shared.train_recent.lock().unwrap() = tally.recent(Instant::now());
                 let _ = stats_pub.put(encode(&Stats::Learner(LearnerStats { presence: navrl_proto::Presence::of_process(), ..last.clone() }))).await;
             }
         }
@@ -512,7 +514,7 @@ fn mean_lag(current: u64, versions: &[u64]) -> Option<f64> {
 }
 
 /// One worker stats message: its episodes into `shared.episodes` (never backwards: a
-/// restarted worker counts again from its checkpoint), its success into `train_recent`.
+/// restarted worker may count again from 0), its success into `train_recent`.
 fn hear_worker(tally: &mut crate::workers::WorkerTally, bytes: &[u8], dims: &Dims, shared: &LearnerShared) {
     let heard = match decode::<Stats>(bytes, dims) {
         Ok(Stats::Worker(w)) => tally.hear(&w, Instant::now()),
@@ -531,6 +533,13 @@ fn hear_worker(tally: &mut crate::workers::WorkerTally, bytes: &[u8], dims: &Dim
             }
         }
     }
+}
+
+fn first_line(path: &Path) -> std::io::Result<String> {
+    use std::io::BufRead;
+    let mut line = String::new();
+    std::io::BufReader::new(std::fs::File::open(path)?).read_line(&mut line)?;
+    Ok(line.trim_end().to_string())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -553,6 +562,8 @@ fn update_loop(
     if !train_csv.exists() {
         std::fs::write(&train_csv, "updates,env_steps,wall_s,updates_per_s,critic_loss,actor_loss,q_mean,staleness,train_success,train_return\n").with_context(|| format!("writing {}", train_csv.display()))?;
     }
+    // A run resumed from an older version keeps its train.csv's eight columns.
+    let train_columns = first_line(&train_csv).with_context(|| format!("reading {}", train_csv.display()))?.ends_with(",train_return");
     let mut tb = Board::open(&io.run_dir.join("tb"), &io.config_text);
     let mut gif: Option<std::thread::JoinHandle<()>> = None;
     let mut tb_window = (Instant::now(), env_steps.load(Ordering::Relaxed));
@@ -600,10 +611,14 @@ fn update_loop(
         acc = (acc.0 + st.critic_loss as f64, acc.1 + st.actor_loss as f64, acc.2 + st.q_mean as f64, acc.3 + 1);
         if core.updates % 1000 == 0 {
             let n = acc.3.max(1) as f64;
-            // The training episodes' figures stay empty until a worker has finished one.
+            // Empty while no worker heard in the last 10 s has finished an episode.
             let recent = *io.shared.train_recent.lock().unwrap();
-            let train = recent.map(|(succ, ret)| format!("{succ:.4},{ret:.3}")).unwrap_or_else(|| ",".into());
-            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3},{train}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
+            let train = match (train_columns, recent) {
+                (false, _) => String::new(),
+                (true, Some((succ, ret))) => format!(",{succ:.4},{ret:.3}"),
+                (true, None) => ",,".into(),
+            };
+            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}{train}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
             std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
             let steps = env_steps.load(Ordering::Relaxed);
             let steps_per_s = steps.saturating_sub(tb_window.1) as f64 / tb_window.0.elapsed().as_secs_f64().max(1e-9);
