@@ -109,9 +109,9 @@ pub struct LearnerShared {
     pub env_steps: AtomicU64,
     /// Episodes finished by the workers, summed from their stats.
     pub episodes: AtomicU64,
-    /// The training episodes' recent success rate and return, averaged over the workers
-    /// heard lately ([`crate::workers`]).
-    pub train_recent: Mutex<Option<(f32, f32)>>,
+    /// What the workers' stats said ([`crate::workers`]): the training episodes'
+    /// recent success and return.
+    pub workers: Mutex<crate::workers::WorkerTally>,
     /// Worker stats refused: undecodable, or implausible.
     pub stats_refused: AtomicU64,
     pub staleness_milli: AtomicU64,
@@ -271,7 +271,6 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let worker_stats = session.declare_subscriber(keys.stats("worker", "*")).with(RingChannel::new(64)).await.map_err(z)?;
-    let mut tally = crate::workers::WorkerTally::default();
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
 
     let signer = io.signer.clone();
@@ -377,12 +376,10 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
             }
             w = worker_stats.recv_async() => {
                 if let Ok(s) = w {
-                    hear_worker(&mut tally, &s.payload().to_bytes(), &dims, &shared);
+                    hear_worker(&s.payload().to_bytes(), &dims, &shared);
                 }
             }
             _ = stats_tick.tick() => {
-                // Also when no worker speaks: the silent ones' success expires.
-                *shared.train_recent.lock().unwrap() = tally.recent(Instant::now());
                 let _ = stats_pub.put(encode(&Stats::Learner(LearnerStats { presence: navrl_proto::Presence::of_process(), ..last.clone() }))).await;
             }
         }
@@ -513,18 +510,20 @@ fn mean_lag(current: u64, versions: &[u64]) -> Option<f64> {
     (n > 0).then(|| acted.map(|&v| current.saturating_sub(v) as f64).sum::<f64>() / n as f64)
 }
 
-/// One worker stats message: its episodes into `shared.episodes` (never backwards: a
-/// restarted worker may count again from 0), its success into `train_recent`.
-fn hear_worker(tally: &mut crate::workers::WorkerTally, bytes: &[u8], dims: &Dims, shared: &LearnerShared) {
+/// One worker stats message into `shared.workers`, and its episodes into
+/// `shared.episodes` (never backwards: a restarted worker may count again from 0).
+fn hear_worker(bytes: &[u8], dims: &Dims, shared: &LearnerShared) {
     let heard = match decode::<Stats>(bytes, dims) {
-        Ok(Stats::Worker(w)) => tally.hear(&w, Instant::now()),
+        Ok(Stats::Worker(w)) => {
+            let mut tally = shared.workers.lock().unwrap();
+            tally.hear(&w, Instant::now()).map(|()| tally.episodes())
+        }
         Ok(_) => Err("not a worker's stats".to_string()),
         Err(e) => Err(format!("undecodable ({e})")),
     };
     match heard {
-        Ok(()) => {
-            shared.episodes.fetch_max(tally.episodes(), Ordering::Relaxed);
-            *shared.train_recent.lock().unwrap() = tally.recent(Instant::now());
+        Ok(episodes) => {
+            shared.episodes.fetch_max(episodes, Ordering::Relaxed);
         }
         Err(why) => {
             let n = shared.stats_refused.fetch_add(1, Ordering::Relaxed) + 1;
@@ -612,7 +611,7 @@ fn update_loop(
         if core.updates % 1000 == 0 {
             let n = acc.3.max(1) as f64;
             // Empty while no worker heard in the last 10 s has finished an episode.
-            let recent = *io.shared.train_recent.lock().unwrap();
+            let recent = io.shared.workers.lock().unwrap().recent(Instant::now());
             let train = match (train_columns, recent) {
                 (false, _) => String::new(),
                 (true, Some((succ, ret))) => format!(",{succ:.4},{ret:.3}"),
