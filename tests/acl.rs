@@ -55,7 +55,7 @@ fn the_secure_router_refuses_what_each_role_must_not_do() {
     eprintln!("{}", String::from_utf8_lossy(&out.stderr));
     let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap_or("{}")).unwrap_or_default();
     assert!(out.status.success() && last["passed"] == true, "{text}");
-    assert_eq!(last["checks"].as_array().unwrap().len(), 12, "{last}");
+    assert_eq!(last["checks"].as_array().unwrap().len(), 14, "{last}");
     // The roles themselves, through the same router, each with its own credentials.
     let cfg = util::write_config(dir.path(), "");
     let client = root.join("deploy/zenoh/client.json5");

@@ -37,6 +37,9 @@ fn benches_end_with_a_json_line() {
     assert!(j["ingest_transitions_per_s"].as_f64().unwrap() > 0.0 && j["sample_batches_per_s"].as_f64().unwrap() > 0.0 && j["sample_p99_ms"].as_f64().is_some());
     // The snapshot figure is of a full table of the default capacity.
     assert!(j["snapshot_items"] == 1_000_000 && j["snapshot_bytes"].as_u64().unwrap() > 1_000_000 * 8 * 64 && j["snapshot_encode_ms"].as_f64().is_some(), "{j}");
+    // The bench runs on a prioritised table too.
+    let j = last_json(&run_ok(&["bench", "replay", "--seconds", "1", "--table", "prioritized", "--json"]));
+    assert!(j["table"] == "prioritized" && j["sample_batches_per_s"].as_f64().unwrap() > 0.0, "{j}");
 }
 
 /// Every controller of the CSV ran the same episodes: per set, the same (scenario,

@@ -53,9 +53,21 @@ pub struct LearnerCore {
     pub updates: u64,
 }
 
-/// A sample batch as the policy crate's batch (moves the arrays, no copy).
-pub fn to_batch(s: SampleBatch) -> Batch {
+/// Importance weights (N P(i))^-beta, divided by the batch's largest (Schaul et al.
+/// 2016; Acme's DQN): an item drawn more often than uniformly counts for less. Empty
+/// when the batch has no probabilities (a uniform table).
+pub fn importance_weights(probability: &[f32], table_size: u64, beta: f64) -> Vec<f32> {
+    let n = table_size.max(1) as f64;
+    let w: Vec<f64> = probability.iter().map(|p| (n * f64::from(*p)).powf(-beta)).collect();
+    let max = w.iter().copied().fold(0.0f64, f64::max);
+    w.iter().map(|x| if max > 0.0 && max.is_finite() { (x / max) as f32 } else { 1.0 }).collect()
+}
+
+/// A sample batch as the policy crate's batch (moves the arrays, no copy), with the
+/// importance weights of exponent `beta` if it came from a prioritised table.
+pub fn to_batch(s: SampleBatch, beta: f64) -> Batch {
     Batch {
+        weight: importance_weights(&s.probability.0, s.table_size, beta),
         obs_dim: s.obs_dim as usize,
         act_dim: s.act_dim as usize,
         obs: s.obs.0,
@@ -100,17 +112,26 @@ impl LearnerCore {
     }
 
     pub fn train(&mut self, s: SampleBatch) -> TrainStats {
-        let b = to_batch(s);
         self.updates += 1;
         match &mut self.algo {
             Algo::Ddpg(d) => {
+                let b = to_batch(s, d.cfg.importance_exponent);
                 let st = d.update(&b);
                 TrainStats { critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean }
             }
             Algo::Ppo(p) => {
-                let st = p.update(&b);
+                let st = p.update(&to_batch(s, 0.0));
                 TrainStats { critic_loss: st.value_loss, actor_loss: st.policy_loss, q_mean: st.entropy }
             }
+        }
+    }
+
+    /// |TD error| per transition of the last DDPG update: the new priorities of a
+    /// prioritised table's items (empty for PPO).
+    pub fn td_abs(&self) -> &[f32] {
+        match &self.algo {
+            Algo::Ddpg(d) => d.td_abs(),
+            Algo::Ppo(_) => &[],
         }
     }
 
@@ -198,6 +219,19 @@ mod tests {
         assert_eq!(c.checkpoint(&[]).tensors, before.tensors, "every tensor as it was");
         assert_eq!(c.updates, 1);
         assert!(c.train(batch(&arch, 8, 0.5)).finite(), "and learning goes on");
+    }
+
+    #[test]
+    fn importance_weights_favour_the_rarely_drawn_and_peak_at_one() {
+        // A table of 4: shares 0.1, 0.2, 0.3, 0.4; beta 1 gives 1 / (4 p), over its max.
+        let w = importance_weights(&[0.1, 0.2, 0.3, 0.4], 4, 1.0);
+        let want = [1.0, 0.5, 1.0 / 3.0, 0.25];
+        for (g, e) in w.iter().zip(want) {
+            assert!((g - e).abs() < 1e-6, "{w:?}");
+        }
+        assert_eq!(importance_weights(&[0.25; 4], 4, 0.4), vec![1.0; 4], "uniform shares weigh 1");
+        assert!(importance_weights(&[], 4, 0.4).is_empty());
+        assert_eq!(importance_weights(&[0.5, 0.5], 2, 0.0), vec![1.0, 1.0], "beta 0: no correction");
     }
 
     #[test]

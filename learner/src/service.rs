@@ -14,7 +14,7 @@ use crate::eval::evaluate_policy;
 use anyhow::Context;
 use navrl_policy::{Arch, Bundle};
 use navrl_proto::cuts::Cuts;
-use navrl_proto::{decode, encode, Dims, Keys, LearnerStats, SampleBatch, SampleRequest, Stats, TableKind};
+use navrl_proto::{decode, encode, Dims, F32s, Keys, LearnerStats, PriorityUpdate, SampleBatch, SampleRequest, Stats, TableKind};
 use navrl_sim::{EnvConfig, Scenario, Summary};
 use serde::{Deserialize, Serialize};
 use std::future::Future;
@@ -57,6 +57,10 @@ pub struct LearnerConfig {
     pub stats_interval_ms: u64,
     /// The replay server whose inserts count as environment steps (evaluation times).
     pub replay_id: String,
+    /// Ask a prioritised table for samples and send it the new priorities (set from
+    /// `replay.table` by the command line).
+    #[serde(skip)]
+    pub prioritized: bool,
     /// Lockstep: where to write the learner's part of each cut (set by `navrl train`).
     #[serde(skip)]
     pub cuts: Option<Cuts>,
@@ -81,6 +85,7 @@ impl Default for LearnerConfig {
             lockstep_transitions: 0,
             stats_interval_ms: 1_000,
             replay_id: "replay-0".into(),
+            prioritized: false,
             cuts: None,
             restore: None,
         }
@@ -271,6 +276,8 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let worker_stats = session.declare_subscriber(keys.stats("worker", "*")).with(RingChannel::new(64)).await.map_err(z)?;
+    // Priorities are advice: one dropped under congestion only leaves an item's old one.
+    let priorities_pub = session.declare_publisher(keys.priorities()).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
 
     let signer = io.signer.clone();
@@ -301,13 +308,14 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
 
     let (batch_tx, batch_rx) = std::sync::mpsc::sync_channel::<SampleBatch>(cfg.inflight.max(1) * 2);
     let (weights_tx, mut weights_rx) = mpsc::channel::<(Bundle, Option<LearnerStats>)>(4);
+    let (priorities_tx, mut priorities_rx) = mpsc::channel::<PriorityUpdate>(64);
     let env_steps = Arc::new(AtomicU64::new(0));
     let round = Arc::new(AtomicU64::new(core.version));
     let t0 = Instant::now();
 
     // What each sample query asks for follows the algorithm's own batch size.
     let request = match &core.algo {
-        crate::core::Algo::Ddpg(d) => (d.cfg.batch as u32, TableKind::Uniform),
+        crate::core::Algo::Ddpg(d) => (d.cfg.batch as u32, if cfg.prioritized { TableKind::Prioritized } else { TableKind::Uniform }),
         crate::core::Algo::Ppo(p) => (p.cfg.rollout as u32, TableKind::Fifo),
     };
     // The update loop: batches in, weights out, no networking.
@@ -317,7 +325,7 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let shared = io.shared.clone();
     let start = core.updates;
     let updater = std::thread::Builder::new().name("learner-update".into()).spawn(move || -> anyhow::Result<LearnerCore> {
-        update_loop(&mut core, &upd_cfg, &io, batch_rx, &weights_tx, &upd_env, &upd_round, t0)?;
+        update_loop(&mut core, &upd_cfg, &io, batch_rx, (&weights_tx, &priorities_tx), &upd_env, &upd_round, t0)?;
         Ok(core)
     })?;
 
@@ -343,6 +351,11 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                 }
                 if let Some(st) = st {
                     last = st;
+                }
+            }
+            Some(u) = priorities_rx.recv() => {
+                if let Err(e) = priorities_pub.put(encode(&u)).await {
+                    tracing::debug!("learner: priorities publish failed: {e}");
                 }
             }
             q = weights_q.recv_async() => {
@@ -547,7 +560,7 @@ fn update_loop(
     cfg: &LearnerConfig,
     io: &LearnerIo,
     batches: std::sync::mpsc::Receiver<SampleBatch>,
-    weights: &mpsc::Sender<(Bundle, Option<LearnerStats>)>,
+    (weights, priorities): (&mpsc::Sender<(Bundle, Option<LearnerStats>)>, &mpsc::Sender<PriorityUpdate>),
     env_steps: &AtomicU64,
     round: &AtomicU64,
     t0: Instant,
@@ -574,6 +587,7 @@ fn update_loop(
     let mut ups = 0.0f32;
     let mut staleness = 0.0f64;
     let lockstep = cfg.lockstep_updates > 0;
+    let mut priorities_dropped = 0u64;
     // The last state that was all finite: a diverged update rolls back to it.
     let mut good = core.good_state();
     let mut rollbacks = 0u64;
@@ -589,7 +603,7 @@ fn update_loop(
         if (io.shared.stop.load(Ordering::Relaxed) && !lockstep) || (cfg.max_updates > 0 && core.updates >= cfg.max_updates) {
             break;
         }
-        let b = match batches.recv_timeout(Duration::from_millis(200)) {
+        let mut b = match batches.recv_timeout(Duration::from_millis(200)) {
             Ok(b) => b,
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
                 if io.shared.stop.load(Ordering::Relaxed) {
@@ -602,10 +616,20 @@ fn update_loop(
         if let Some(lag) = mean_lag(core.version, &b.policy_version) {
             staleness = 0.99 * staleness + 0.01 * lag;
         }
+        let key = std::mem::take(&mut b.key);
         let st = core.train(b);
         if !st.finite() {
             io.shared.rollbacks.store(roll_back(core, &good, &format!("non-finite losses (critic {}, actor {})", st.critic_loss, st.actor_loss)), Ordering::Relaxed);
             continue;
+        }
+        if !key.is_empty() && core.td_abs().len() == key.len() {
+            // Never blocks the updates: a full queue drops this batch's priorities.
+            if priorities.try_send(PriorityUpdate { key, priority: F32s(core.td_abs().to_vec()) }).is_err() {
+                priorities_dropped += 1;
+                if priorities_dropped.is_power_of_two() {
+                    tracing::warn!("learner: priority updates dropped, the publisher falls behind ({priorities_dropped} so far)");
+                }
+            }
         }
         acc = (acc.0 + st.critic_loss as f64, acc.1 + st.actor_loss as f64, acc.2 + st.q_mean as f64, acc.3 + 1);
         if core.updates % 1000 == 0 {

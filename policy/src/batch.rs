@@ -29,6 +29,8 @@ pub struct Batch {
     /// n x act_dim: the action just before `next_obs`, which the target encoder reads
     /// beside it. Empty: `action`, as with one step each.
     pub last_action: Vec<f32>,
+    /// Importance weights of the critic's loss (prioritised replay). Empty: 1 each.
+    pub weight: Vec<f32>,
 }
 
 impl Batch {
@@ -60,6 +62,9 @@ impl Batch {
         }
         if !self.last_action.is_empty() {
             chk("last_action", self.last_action.len(), n * self.act_dim)?;
+        }
+        if !self.weight.is_empty() {
+            chk("weight", self.weight.len(), n)?;
         }
         Ok(())
     }

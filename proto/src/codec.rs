@@ -19,7 +19,12 @@ use bincode::{Decode, Encode};
 pub const MAGIC: [u8; 4] = *b"NVRL";
 /// 2: transition batches carry the worker's `floor`; replay stats carry refusals.
 /// 3: transition and sample batches carry each transition's `horizon` and `last_action` (n-step returns).
-pub const SCHEMA_VERSION: u16 = 3;
+/// 4: sample batches carry each item's `key` and `probability` (prioritised replay),
+///    and priority updates are a kind. Only the sample batch's body changed: every
+///    other kind is read at 3 as well, so replay logs and snapshots of 3 still load.
+pub const SCHEMA_VERSION: u16 = 4;
+/// The oldest schema whose bodies (other than a sample batch's) are still read.
+pub const OLDEST_SCHEMA: u16 = 3;
 pub const HEADER: usize = 8;
 
 
@@ -33,6 +38,7 @@ pub enum Kind {
     Stats = 5,
     SensorFrame = 6,
     Command = 7,
+    Priorities = 8,
 }
 
 impl Kind {
@@ -45,6 +51,7 @@ impl Kind {
             5 => Kind::Stats,
             6 => Kind::SensorFrame,
             7 => Kind::Command,
+            8 => Kind::Priorities,
             _ => return None,
         })
     }
@@ -58,6 +65,7 @@ impl Kind {
             Kind::Stats => "stats",
             Kind::SensorFrame => "sensor frame",
             Kind::Command => "command",
+            Kind::Priorities => "priority update",
         }
     }
 
@@ -71,6 +79,7 @@ impl Kind {
             Kind::Stats => 1 << 20,
             Kind::SensorFrame => 1 << 20,
             Kind::Command => 4 << 10,
+            Kind::Priorities => 1 << 20,
         }
     }
 }
@@ -109,6 +118,7 @@ fn decode_body<M: Message>(body: &[u8]) -> Result<(M, usize), bincode::error::De
         Kind::Stats => under!(1 << 20),
         Kind::SensorFrame => under!(1 << 20),
         Kind::Command => under!(4 << 10),
+        Kind::Priorities => under!(1 << 20),
     }
 }
 
@@ -140,10 +150,12 @@ pub fn peek_kind(bytes: &[u8]) -> Result<Kind, ProtoError> {
         return Err(ProtoError::BadMagic(magic));
     }
     let v = u16::from_le_bytes([bytes[4], bytes[5]]);
-    if v != SCHEMA_VERSION {
+    let kind = Kind::from_u8(bytes[6]);
+    let readable = v == SCHEMA_VERSION || (v >= OLDEST_SCHEMA && v < SCHEMA_VERSION && kind.is_some_and(|k| k != Kind::SampleBatch && k != Kind::Priorities));
+    if !readable {
         return Err(ProtoError::Version { got: v, want: SCHEMA_VERSION });
     }
-    Kind::from_u8(bytes[6]).ok_or(ProtoError::UnknownKind(bytes[6]))
+    kind.ok_or(ProtoError::UnknownKind(bytes[6]))
 }
 
 /// Decodes and validates a message of type `M`.
@@ -230,6 +242,41 @@ mod tests {
         assert!(matches!(decode::<TransitionBatch>(&encode(&w), &D), Err(ProtoError::Invalid { field: "worker", .. })));
     }
 
+    /// Schema 4 changed only the sample batch: a transition batch of schema 3 (what an
+    /// older replay log holds) still loads, a sample batch of 3 does not.
+    #[test]
+    fn schema_3_is_read_for_every_kind_but_the_sample_batch() {
+        let mut old = encode(&batch(3, 0));
+        old[4] = 3;
+        assert_eq!(decode::<TransitionBatch>(&old, &D).unwrap(), batch(3, 0));
+        let mut sample = encode(&SampleBatch { obs_dim: 4, act_dim: 2, ..Default::default() });
+        sample[4] = 3;
+        assert!(matches!(decode::<SampleBatch>(&sample, &D), Err(ProtoError::Version { got: 3, want: 4 })));
+        old[4] = 2;
+        assert!(matches!(decode::<TransitionBatch>(&old, &D), Err(ProtoError::Version { got: 2, .. })));
+    }
+
+    #[test]
+    fn priority_updates_and_sample_probabilities_are_checked() {
+        let ok = PriorityUpdate { key: vec![1, 2], priority: F32s(vec![0.0, 3.5]) };
+        assert_eq!(decode::<PriorityUpdate>(&encode(&ok), &D).unwrap(), ok);
+        for (bad, field) in [
+            (PriorityUpdate { key: vec![1], priority: F32s(vec![]) }, "priority"),
+            (PriorityUpdate { key: vec![1], priority: F32s(vec![-1.0]) }, "priority"),
+            (PriorityUpdate { key: vec![1], priority: F32s(vec![f32::INFINITY]) }, "priority"),
+            (PriorityUpdate { key: vec![0; crate::MAX_PRIORITIES + 1], priority: F32s(vec![1.0; crate::MAX_PRIORITIES + 1]) }, "key"),
+        ] {
+            let e = decode::<PriorityUpdate>(&encode(&bad), &D).unwrap_err();
+            assert!(e.to_string().contains(field), "{e}");
+        }
+        let mut s = SampleBatch { obs_dim: 4, act_dim: 2, ..Default::default() };
+        s.key = vec![7];
+        assert!(matches!(decode::<SampleBatch>(&encode(&s), &D), Err(ProtoError::Length { field: "key", .. })));
+        s.key.clear();
+        s.probability = F32s(vec![0.0]);
+        assert!(matches!(decode::<SampleBatch>(&encode(&s), &D), Err(ProtoError::Length { field: "probability", .. })));
+    }
+
     #[test]
     fn n_step_columns_are_checked() {
         let mut b = batch(5, 10);
@@ -287,8 +334,9 @@ mod tests {
         }
 
         #[test]
-        fn header_plus_random_body_never_panics(kind in 1u8..8, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
-            let mut data = b"NVRL\x03\x00".to_vec();
+        fn header_plus_random_body_never_panics(kind in 1u8..9, version in 3u8..5, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
+            let mut data = b"NVRL".to_vec();
+            data.extend([version, 0]);
             data.push(kind);
             data.push(0);
             data.extend(body);
@@ -296,6 +344,7 @@ mod tests {
             let _ = decode::<Weights>(&data, &D);
             let _ = decode::<SampleBatch>(&data, &D);
             let _ = decode::<Stats>(&data, &D);
+            let _ = decode::<PriorityUpdate>(&data, &D);
         }
 
         #[test]

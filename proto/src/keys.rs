@@ -4,6 +4,7 @@
 //! |---|---|---|
 //! | `navrl/<run>/transitions/<worker>` | rollout workers | replay server |
 //! | `navrl/<run>/replay/sample` (queryable) | replay server replies | learner asks |
+//! | `navrl/<run>/replay/priorities` | learner (prioritised tables) | replay server |
 //! | `navrl/<run>/weights` (and a queryable for late joiners) | learner | workers, robots, evaluators |
 //! | `navrl/<run>/stats/<role>/<id>` | every role | the command line, dashboards |
 //! | `navrl/<run>/alive/<role>/<id>` (liveliness) | every role | whoever cares who is up |
@@ -35,6 +36,9 @@ impl Keys {
     }
     pub fn sample(&self) -> String {
         format!("navrl/{}/replay/sample", self.run)
+    }
+    pub fn priorities(&self) -> String {
+        format!("navrl/{}/replay/priorities", self.run)
     }
     pub fn weights(&self) -> String {
         format!("navrl/{}/weights", self.run)

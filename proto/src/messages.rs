@@ -125,6 +125,9 @@ pub enum TableKind {
     Uniform,
     /// First in, first out, each item handed out once (PPO).
     Fifo,
+    /// Drawn with replacement in proportion to priority^alpha (Reverb's
+    /// `Prioritized` selector); the learner sends the priorities back.
+    Prioritized,
 }
 
 /// A learner's query to the replay server.
@@ -174,6 +177,11 @@ pub struct SampleBatch {
     pub horizon: Vec<u8>,
     /// The action just before `next_obs` (see `TransitionBatch::last_action`).
     pub last_action: F32s,
+    /// Prioritised tables: each item's key (its insert number over the table's
+    /// life), for priority updates, and the probability it was drawn with, for
+    /// importance weights. Empty from other tables.
+    pub key: Vec<u64>,
+    pub probability: F32s,
 }
 
 impl SampleBatch {
@@ -191,6 +199,38 @@ impl Message for SampleBatch {
         let n = self.reward.len();
         Columns { obs_dim: self.obs_dim, act_dim: self.act_dim, obs: &self.obs, next_obs: &self.next_obs, action: &self.action, prev_action: &self.prev_action, reward: &self.reward, done: &self.done, truncated: &self.truncated, logp: &self.logp, policy_version: &self.policy_version, step: &self.step, horizon: &self.horizon, last_action: &self.last_action }.check(n, d)?;
         len("stream", self.stream.len(), n)?;
+        if !self.key.is_empty() || !self.probability.is_empty() {
+            len("key", self.key.len(), n)?;
+            len("probability", self.probability.len(), n)?;
+            if let Some(i) = self.probability.0.iter().position(|p| !(p.is_finite() && *p > 0.0 && *p <= 1.0)) {
+                return Err(ProtoError::Invalid { field: "probability", reason: format!("{} at index {i}, must be in (0, 1]", self.probability.0[i]) });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// New priorities for items of a prioritised table, by key (`SampleBatch::key`).
+/// Keys no longer in the table are skipped.
+#[derive(Clone, Debug, Default, PartialEq, Encode, Decode)]
+pub struct PriorityUpdate {
+    pub key: Vec<u64>,
+    pub priority: F32s,
+}
+
+/// Most priorities in one update.
+pub const MAX_PRIORITIES: usize = 65_536;
+
+impl Message for PriorityUpdate {
+    const KIND: Kind = Kind::Priorities;
+    fn validate(&self, _d: &Dims) -> Result<(), ProtoError> {
+        len("priority", self.priority.len(), self.key.len())?;
+        if self.key.len() > MAX_PRIORITIES {
+            return Err(ProtoError::Invalid { field: "key", reason: format!("{} priorities in one update, at most {MAX_PRIORITIES}", self.key.len()) });
+        }
+        if let Some(i) = self.priority.0.iter().position(|p| !(p.is_finite() && *p >= 0.0 && *p <= PLAUSIBLE)) {
+            return Err(ProtoError::Invalid { field: "priority", reason: format!("{} at index {i}, must be finite, 0 or more and at most {PLAUSIBLE}", self.priority.0[i]) });
+        }
         Ok(())
     }
 }

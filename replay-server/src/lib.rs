@@ -2,7 +2,8 @@
 //! sample batches to the learner under a rate limiter, survives restarts.
 //!
 //! # Layout
-//! - [`table`]: uniform and FIFO tables (structure of arrays).
+//! - [`table`]: uniform, FIFO and prioritised tables (structure of arrays).
+//! - [`priority`]: the prioritised table's sum tree.
 //! - [`limiter`]: Reverb's samples-per-insert rate limiter.
 //! - [`dedup`]: exactly-once bookkeeping by origin, gap counts.
 //! - [`persist`]: snapshots and log replay, checksummed, atomic renames.
@@ -13,6 +14,7 @@
 pub mod dedup;
 pub mod limiter;
 pub mod persist;
+pub mod priority;
 pub mod service;
 pub mod state;
 pub mod table;

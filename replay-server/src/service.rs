@@ -8,6 +8,8 @@
 //!   `query_wait_ms`, then is finalised with an error reply so the asker never hangs;
 //!   one that can never be answered is refused at once; at most `query_limit` wait,
 //!   and every waiting one is tried, not only the oldest;
+//! - priority updates for a prioritised table arrive on `navrl/<run>/replay/priorities`
+//!   (a ring handler: under load the oldest are dropped, priorities are advice);
 //! - stats go out on `navrl/<run>/stats/replay/<id>` every `stats_interval_ms` (and
 //!   whenever flow control flips): workers read `accepting` and their origin's
 //!   watermark from them, and the watermark is what the log has committed to disk;
@@ -17,12 +19,12 @@
 use crate::persist::Persistence;
 use crate::state::{Offer, ReplayConfig, ReplayState};
 use anyhow::Context;
-use navrl_proto::{decode, encode, Dims, Keys, ReplayStats, SampleRequest, Stats};
+use navrl_proto::{decode, encode, Dims, Keys, PriorityUpdate, ReplayStats, SampleRequest, Stats};
 use std::collections::{BTreeMap, VecDeque};
 use std::future::Future;
 use std::time::{Duration, Instant};
 use tokio::sync::watch;
-use zenoh::handlers::FifoChannel;
+use zenoh::handlers::{FifoChannel, RingChannel};
 use zenoh::qos::CongestionControl;
 use zenoh::query::Query;
 
@@ -60,6 +62,7 @@ pub async fn run(
     }
     let z = |e: zenoh::Error| anyhow::anyhow!("zenoh: {e}");
     let subscriber = session.declare_subscriber(keys.transitions_all()).with(FifoChannel::new(4096)).await.map_err(z)?;
+    let priorities = session.declare_subscriber(keys.priorities()).with(RingChannel::new(1024)).await.map_err(z)?;
     let queryable = session.declare_queryable(keys.sample()).with(FifoChannel::new(1024)).await.map_err(z)?;
     // Stats are periodic: dropping one under congestion is harmless, blocking on a slow
     // subscriber could stall this loop and, through Zenoh's backpressure, the workers.
@@ -94,6 +97,21 @@ pub async fn run(
                     }
                 }
                 serve_waiting(&mut state, &mut waiting).await;
+            }
+            r = priorities.recv_async() => {
+                let Ok(sample) = r else { break };
+                let refused = match decode::<PriorityUpdate>(&sample.payload().to_bytes(), &dims) {
+                    Ok(u) => state.prioritize(&u).err().map(|why| ("priorities_unused", why)),
+                    Err(e) => {
+                        state.reject(&e);
+                        Some(("bad_priorities", e.to_string()))
+                    }
+                };
+                if let Some((key, why)) = refused {
+                    if noisy(&mut warned, key) {
+                        tracing::warn!("replay: refused a priority update on {}: {why} ({} so far)", sample.key_expr(), warned[key]);
+                    }
+                }
             }
             r = queryable.recv_async() => {
                 let Ok(query) = r else { break };
@@ -193,6 +211,9 @@ pub async fn run(
         }
     }
     let _ = state.sync();
+    if state.table.is_prioritized() {
+        tracing::info!("replay: {} priorities set, {} for items already overwritten", state.priorities_applied, state.priorities_stale);
+    }
     let st = state.stats();
     publish_stats(&stats_pub, st.clone(), &stats_tx).await;
     Ok(st)

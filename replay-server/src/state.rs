@@ -9,7 +9,7 @@ use crate::limiter::{LimiterConfig, RateLimiter};
 use crate::persist::{LoadReport, Persistence, State};
 use crate::wal::{Wal, WalConfig};
 use crate::table::Table;
-use navrl_proto::{decode_unvalidated, Dims, Message, OriginStats, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
+use navrl_proto::{decode_unvalidated, Dims, Message, OriginStats, PriorityUpdate, ProtoError, ReplayStats, SampleBatch, SampleRequest, TableKind, TransitionBatch};
 use navrl_proto::cuts::Cuts;
 use rand::SeedableRng;
 use rand_pcg::Pcg64Mcg;
@@ -22,8 +22,11 @@ use std::path::PathBuf;
 pub struct ReplayConfig {
     /// Table capacity (items).
     pub capacity: usize,
-    /// uniform (DDPG) or fifo (PPO).
+    /// uniform (DDPG), fifo (PPO) or prioritized (DDPG with prioritised replay).
     pub table: String,
+    /// Prioritised tables: items are drawn in proportion to priority^alpha (0.6, as
+    /// in Schaul et al. 2016 and Acme's DQN).
+    pub priority_exponent: f64,
     pub limiter: LimiterConfig,
     /// Where snapshots and the append log live; none keeps everything in memory.
     pub data_dir: Option<PathBuf>,
@@ -71,6 +74,7 @@ impl Default for ReplayConfig {
             // Ten times the paper's 100,000 (docs/training.md, "A bigger replay table").
             capacity: 1_000_000,
             table: "uniform".into(),
+            priority_exponent: 0.6,
             limiter: LimiterConfig::default(),
             data_dir: None,
             fsync: true,
@@ -97,7 +101,8 @@ impl ReplayConfig {
         match self.table.as_str() {
             "uniform" => Ok(TableKind::Uniform),
             "fifo" => Ok(TableKind::Fifo),
-            other => Err(format!("replay.table `{other}` is not uniform or fifo")),
+            "prioritized" => Ok(TableKind::Prioritized),
+            other => Err(format!("replay.table `{other}` is not uniform, fifo or prioritized")),
         }
     }
 
@@ -184,6 +189,9 @@ pub struct ReplayState {
     pub rejected: BTreeMap<&'static str, u64>,
     pub batches_served: u64,
     pub snapshot_failures: u64,
+    /// Priorities set, and those whose items had already been overwritten.
+    pub priorities_applied: u64,
+    pub priorities_stale: u64,
     /// Wall-clock milliseconds, as the service last set them (origin activity).
     now_ms: u64,
     rng: Pcg64Mcg,
@@ -204,6 +212,16 @@ impl ReplayState {
             None => (empty(), vec![], LoadReport::default()),
         };
         let mut report = report;
+        let mut state = state;
+        if kind == TableKind::Prioritized {
+            if cfg.lockstep {
+                return Err("replay.table `prioritized` does not run in lockstep: the learner's priority updates would race the round's samples, and the run would not repeat".into());
+            }
+            if !(cfg.priority_exponent.is_finite() && (0.0..=1.0).contains(&cfg.priority_exponent)) {
+                return Err(format!("replay.priority_exponent must be in [0, 1], got {}", cfg.priority_exponent));
+            }
+            state.table = state.table.prioritized(cfg.priority_exponent);
+        }
         if state.table.obs_dim != dims.obs_dim || state.table.act_dim != dims.act_dim || state.table.is_fifo() != fifo {
             return Err(format!(
                 "snapshot in {} holds a {} table of obs {} act {}, this run needs {} obs {} act {}; move it away to start fresh",
@@ -227,6 +245,8 @@ impl ReplayState {
             rejected: BTreeMap::new(),
             batches_served: 0,
             snapshot_failures: 0,
+            priorities_applied: 0,
+            priorities_stale: 0,
             now_ms,
             rng: Pcg64Mcg::seed_from_u64(seed),
             dims,
@@ -340,7 +360,7 @@ impl ReplayState {
 
     fn insert_allowed(&self, n: usize) -> bool {
         match self.kind {
-            TableKind::Uniform => self.limiter.can_insert(n as u64, self.table.len() as u64),
+            TableKind::Uniform | TableKind::Prioritized => self.limiter.can_insert(n as u64, self.table.len() as u64),
             TableKind::Fifo => self.table.free() >= n,
         }
     }
@@ -501,19 +521,19 @@ impl ReplayState {
             return None;
         }
         let out = match self.kind {
-            TableKind::Uniform => {
+            TableKind::Uniform | TableKind::Prioritized => {
                 if !self.cfg.lockstep && !self.limiter.can_sample(n as u64, self.table.len() as u64) {
                     return None;
                 }
                 if self.table.is_empty() {
                     return None;
                 }
-                match req.seed {
-                    Some(seed) => {
-                        let mut r = Pcg64Mcg::seed_from_u64(seed);
-                        self.table.sample(n, &mut r)
-                    }
-                    None => self.table.sample(n, &mut self.rng),
+                let mut seeded = req.seed.map(Pcg64Mcg::seed_from_u64);
+                let rng = seeded.as_mut().unwrap_or(&mut self.rng);
+                if self.kind == TableKind::Prioritized {
+                    self.table.sample_prioritized(n, rng)
+                } else {
+                    self.table.sample(n, rng)
                 }
             }
             TableKind::Fifo => {
@@ -527,6 +547,19 @@ impl ReplayState {
         self.batches_served += 1;
         self.drain_pending();
         Some(out)
+    }
+
+    /// Applies a learner's priority update to a prioritised table; one for any other
+    /// table is refused and counted.
+    pub fn prioritize(&mut self, u: &PriorityUpdate) -> Result<usize, String> {
+        if !self.table.is_prioritized() {
+            *self.rejected.entry("priorities_unused").or_insert(0) += 1;
+            return Err(format!("this server holds a {:?} table, which keeps no priorities", self.kind));
+        }
+        let applied = self.table.update_priorities(u);
+        self.priorities_applied += applied as u64;
+        self.priorities_stale += (u.key.len() - applied) as u64;
+        Ok(applied)
     }
 
     pub fn pending_items(&self) -> usize {
@@ -729,6 +762,42 @@ mod tests {
         }
         let req = SampleRequest { batch: 16, table: TableKind::Uniform, seed: Some(99), wait_for_inserted: 0 };
         assert_eq!(a.try_sample(&req), b.try_sample(&req));
+    }
+
+    #[test]
+    fn a_prioritized_table_serves_keys_takes_priorities_and_survives_restart() {
+        let dir = tempfile::tempdir().unwrap();
+        let pcfg = || ReplayConfig { table: "prioritized".into(), ..cfg(Some(dir.path().to_path_buf())) };
+        let (mut s, _) = ReplayState::open(pcfg(), D, 1).unwrap();
+        s.offer(None, &encode(&batch("a", 0, 0..50)));
+        let req = SampleRequest { batch: 16, table: TableKind::Prioritized, seed: Some(5), wait_for_inserted: 0 };
+        let b = s.try_sample(&req).unwrap();
+        assert_eq!((b.key.len(), b.probability.len()), (16, 16));
+        assert!(b.probability.0.iter().all(|p| (*p - 0.02).abs() < 1e-6), "50 items at one priority");
+        // Nearly all the weight on key 7.
+        let keys: Vec<u64> = (0..50).collect();
+        let mut pr = vec![0.0f32; 50];
+        pr[7] = 1.0;
+        assert_eq!(s.prioritize(&PriorityUpdate { key: keys, priority: F32s(pr) }), Ok(50));
+        let b = s.try_sample(&SampleRequest { seed: Some(6), ..req.clone() }).unwrap();
+        // The 49 others keep MIN_PRIORITY^0.6 each, about 1 % of the mass together.
+        assert!(b.key.iter().filter(|k| **k == 7).count() >= 15, "{:?}", b.key);
+        assert!(s.prioritize(&PriorityUpdate { key: vec![1_000], priority: F32s(vec![1.0]) }).is_ok_and(|n| n == 0), "a key never inserted is skipped");
+        // A uniform request to it, and priorities to a uniform table, are refused.
+        assert!(s.impossible(&SampleRequest { table: TableKind::Uniform, ..req.clone() }).is_some());
+        let (mut u, _) = ReplayState::open(cfg(None), D, 1).unwrap();
+        assert!(u.prioritize(&PriorityUpdate { key: vec![0], priority: F32s(vec![1.0]) }).is_err());
+        assert_eq!(u.rejected.get("priorities_unused"), Some(&1));
+        // Restarted, it holds the same items, every one at one priority again.
+        s.sync().unwrap();
+        drop(s);
+        let (mut r, _) = ReplayState::open(pcfg(), D, 1).unwrap();
+        assert_eq!(r.table.len(), 50);
+        let b = r.try_sample(&SampleRequest { seed: Some(6), ..req.clone() }).unwrap();
+        assert!(b.probability.0.iter().all(|p| (*p - 0.02).abs() < 1e-6));
+        // Not in lockstep, and not with an exponent outside [0, 1].
+        assert!(ReplayState::open(ReplayConfig { lockstep: true, ..pcfg() }, D, 1).err().unwrap().contains("lockstep"));
+        assert!(ReplayState::open(ReplayConfig { priority_exponent: 2.0, ..ReplayConfig { table: "prioritized".into(), ..cfg(None) } }, D, 1).err().unwrap().contains("priority_exponent"));
     }
 
     #[test]

@@ -3,8 +3,11 @@
 //! - `Uniform` (DDPG): a ring buffer; when full the oldest item is overwritten;
 //!   samples are drawn uniformly with replacement.
 //! - FIFO (PPO): the same storage read as a queue; each item is handed out once.
+//! - Prioritised: the ring buffer with a sum tree over its slots (`crate::priority`);
+//!   samples carry their keys and probabilities, and priority updates come by key.
 
-use navrl_proto::{F32s, SampleBatch, TransitionBatch};
+use crate::priority::SumTree;
+use navrl_proto::{F32s, PriorityUpdate, SampleBatch, TransitionBatch};
 use rand::{Rng, RngExt};
 
 /// Storage for transitions of one run's dimensions.
@@ -36,6 +39,8 @@ pub struct Table {
     step: Vec<u32>,
     horizon: Vec<u8>,
     last_action: Vec<f32>,
+    /// Prioritised tables only.
+    prio: Option<SumTree>,
 }
 
 /// One item in and out of snapshots.
@@ -84,7 +89,24 @@ impl Table {
             step: vec![0; c],
             horizon: vec![1; c],
             last_action: vec![0.0; c * act_dim],
+            prio: None,
         }
+    }
+
+    /// The ring buffer as a prioritised table, with priority exponent `alpha`. Items
+    /// already held (restored from a snapshot, which keeps no priorities) start at
+    /// the same priority as new ones.
+    pub fn prioritized(mut self, alpha: f64) -> Table {
+        let mut t = SumTree::new(self.capacity, alpha);
+        for i in 0..self.len {
+            t.set_new(self.slot(i));
+        }
+        self.prio = Some(t);
+        self
+    }
+
+    pub fn is_prioritized(&self) -> bool {
+        self.prio.is_some()
     }
 
     pub fn len(&self) -> usize {
@@ -140,6 +162,9 @@ impl Table {
         self.step[i] = it.step;
         self.horizon[i] = it.horizon;
         self.last_action[i * a..(i + 1) * a].copy_from_slice(it.last_action);
+        if let Some(t) = &mut self.prio {
+            t.set_new(i);
+        }
         self.head = (self.head + 1) % self.capacity;
         if self.len < self.capacity {
             self.len += 1;
@@ -196,6 +221,8 @@ impl Table {
             step: Vec::with_capacity(n),
             horizon: Vec::with_capacity(n),
             last_action: F32s(Vec::with_capacity(n * a)),
+            key: Vec::new(),
+            probability: F32s::default(),
         }
     }
 
@@ -230,6 +257,53 @@ impl Table {
         }
         self.sampled += n as u64;
         out
+    }
+
+    /// The key (insert number) of the item in slot `s`.
+    fn key_of(&self, s: usize) -> u64 {
+        let back = (self.head + self.capacity - 1 - s) % self.capacity;
+        self.inserted - 1 - back as u64
+    }
+
+    /// The slot of the item with key `key`, if it is still held.
+    fn slot_of(&self, key: u64) -> Option<usize> {
+        let back = self.inserted.checked_sub(key.checked_add(1)?)?;
+        (back < self.len as u64).then(|| (self.head + self.capacity - 1 - back as usize) % self.capacity)
+    }
+
+    /// `n` items drawn with replacement in proportion to priority^alpha, with their
+    /// keys and probabilities (empty if the table is not prioritised or is empty).
+    pub fn sample_prioritized<R: Rng + ?Sized>(&mut self, n: usize, rng: &mut R) -> SampleBatch {
+        let mut out = self.batch_with_capacity(n);
+        let Some(tree) = self.prio.take() else { return out };
+        if self.len > 0 {
+            out.key.reserve(n);
+            out.probability.0.reserve(n);
+            for _ in 0..n {
+                let Some((s, p)) = tree.draw(rng) else { break };
+                self.gather(&mut out, s);
+                out.key.push(self.key_of(s));
+                // Never 0 on the wire, however small the share.
+                out.probability.0.push((p as f32).max(f32::MIN_POSITIVE));
+            }
+            self.sampled += out.len() as u64;
+        }
+        self.prio = Some(tree);
+        out
+    }
+
+    /// Applies new priorities by key; returns how many keys were still held (the
+    /// others were overwritten since they were sampled, and are skipped).
+    pub fn update_priorities(&mut self, u: &PriorityUpdate) -> usize {
+        let mut applied = 0;
+        for (k, p) in u.key.iter().zip(u.priority.0.iter()) {
+            let Some(s) = self.slot_of(*k) else { continue };
+            if let Some(t) = &mut self.prio {
+                t.set(s, f64::from(*p));
+                applied += 1;
+            }
+        }
+        applied
     }
 
     /// Up to `n` of the oldest unread items, removed from the queue.
@@ -290,6 +364,35 @@ mod tests {
         assert_eq!(s.len(), 100);
         assert!(s.reward.0.iter().all(|r| (2.0..=5.0).contains(r)));
         assert_eq!(s.obs.len(), 300);
+    }
+
+    #[test]
+    fn prioritized_samples_follow_priorities_by_key_and_skip_overwritten_keys() {
+        let mut t = Table::new(3, 2, 4, false).prioritized(1.0);
+        let b = batch("w", 0..6);
+        for k in 0..6 {
+            t.push_from(&b, k, 0);
+        }
+        // Keys 2..=5 are held (rewards 2..=5); 0 and 1 were overwritten.
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
+        let s = t.sample_prioritized(64, &mut rng);
+        assert_eq!((s.len(), s.key.len(), s.probability.len()), (64, 64, 64));
+        for (k, r) in s.key.iter().zip(&s.reward.0) {
+            assert_eq!(*k as f32, *r, "a key names the item it came with");
+        }
+        assert!(s.probability.0.iter().all(|p| (*p - 0.25).abs() < 1e-6), "equal new priorities, equal shares");
+        let u = PriorityUpdate { key: vec![0, 1, 3, 4, 5], priority: F32s(vec![9.0, 9.0, 0.0, 0.0, 0.0]) };
+        assert_eq!(t.update_priorities(&u), 3, "overwritten keys 0 and 1 are skipped");
+        let s = t.sample_prioritized(200, &mut rng);
+        let from_2 = s.reward.0.iter().filter(|r| **r == 2.0).count();
+        assert!(from_2 >= 199, "key 2 holds nearly all the priority, drawn {from_2} of 200");
+        // A newly written item overwrites key 2 and takes the largest priority so far.
+        t.push_from(&batch("w", 6..7), 0, 0);
+        let s = t.sample_prioritized(50, &mut rng);
+        assert!(s.key.iter().all(|k| (3..=6).contains(k)));
+        assert!(s.key.iter().filter(|k| **k == 6).count() >= 49, "the new item holds nearly all the priority");
+        assert_eq!(t.update_priorities(&PriorityUpdate { key: vec![2, 7, u64::MAX], priority: F32s(vec![1.0; 3]) }), 0, "keys not held are skipped");
+        assert_eq!(Table::new(3, 2, 4, false).sample_prioritized(8, &mut rng).len(), 0);
     }
 
     #[test]

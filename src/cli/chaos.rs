@@ -4,12 +4,12 @@
 //! credentials it is given and tries what each role must not do, with a positive
 //! control beside each refusal so that a silent network does not pass as a refusal:
 //! - no credentials, and a wrong password: the router must refuse the session;
-//! - a worker's credentials: must not put weights, replay stats or sample replies, nor
+//! - a worker's credentials: must not put weights, replay stats, priorities or sample replies, nor
 //!   read another worker's transitions, nor write transitions or stats under another
 //!   worker's id; must be able to write its own transitions (seen in the replay server's
 //!   stats) and stats, and read weights;
-//! - the learner's credentials: must be able to publish weights, ask for samples and read
-//!   the workers' stats.
+//! - the learner's credentials: must be able to publish weights and priorities, ask for
+//!   samples and read the workers' stats.
 //!
 //! It prints one JSON line, its last: every check, what was expected and what happened;
 //! it exits 1 if any differs.
@@ -148,6 +148,23 @@ async fn acl(a: AclArgs) -> anyhow::Result<()> {
     while !(has(&at_worker_weights, b"the learner's weights") && origins(&wc.0) && has(&at_learner_worker_stats, b"a worker's own stats")) && t.elapsed() < Duration::from_secs(10) {
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+    // Priorities: the replay server (a uniform table here) counts every valid update
+    // it receives as unused, so its stats show whose arrived. The worker's goes first.
+    let unused = || at_worker_stats.lock().unwrap().iter().rev().find_map(|b| match decode::<Stats>(b, &dims) {
+        Ok(Stats::Replay(r)) => Some(r.rejected.iter().find(|(k, _)| k == "priorities_unused").map_or(0, |(_, v)| *v)),
+        _ => None,
+    });
+    let update = encode(&navrl_proto::PriorityUpdate { key: vec![0], priority: F32s(vec![1.0]) });
+    put(&worker, keys.priorities(), update.clone())?;
+    settle().await;
+    let before = unused().unwrap_or(0);
+    put(&learner, keys.priorities(), update)?;
+    let t = std::time::Instant::now();
+    while unused().unwrap_or(0) <= before && t.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    check("a worker's priority update reaches the replay server", false, before > 0);
+    check("the learner's priority update reaches the replay server", true, unused().unwrap_or(0) > before);
     check("a worker's weights reach the learner", false, has(&at_learner_weights, b"forged weights"));
     check("a worker's replay stats reach the learner", false, has(&at_learner_stats, b"forged stats"));
     check("a worker's own stats reach the learner", true, has(&at_learner_worker_stats, b"a worker's own stats"));

@@ -118,8 +118,11 @@ impl NavrlConfig {
         if self.arch.variant.is_ppo() && self.replay.table != "fifo" {
             return Err("variant `ppo` needs `replay.table = \"fifo\"`".into());
         }
-        if !self.arch.variant.is_ppo() && self.replay.table != "uniform" {
-            return Err(format!("variant `{}` needs `replay.table = \"uniform\"`", self.arch.variant.name()));
+        if !self.arch.variant.is_ppo() && self.replay.table == "fifo" {
+            return Err(format!("variant `{}` needs `replay.table = \"uniform\"` or `\"prioritized\"`", self.arch.variant.name()));
+        }
+        if self.run.lockstep && self.replay.table == "prioritized" {
+            return Err("`replay.table = \"prioritized\"` does not run with `run.lockstep`: the learner's priority updates would race the round's samples, and the run would not repeat".into());
         }
         if self.worker.publish_every == 0 {
             return Err("`worker.publish_every` must be at least 1".into());
@@ -136,6 +139,11 @@ impl NavrlConfig {
         self.robot.validate()?;
         self.ros.validate()?;
         Ok(())
+    }
+
+    /// The learner's settings, with the table kind it asks for (`replay.table`).
+    pub fn learner(&self) -> LearnerConfig {
+        LearnerConfig { prioritized: self.replay.table == "prioritized", ..self.learner.clone() }
     }
 
     /// The workers' rollout settings, with the n-step returns of `ddpg` (PPO's

@@ -152,7 +152,7 @@ pub fn learner(a: LearnerArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async move {
         let stop = shutdown_signal();
         let s = open_session(&cfg.net).await?;
-        let core = navrl_learner::run(s.clone(), cfg.learner.clone(), core, keys, id, io, async move {
+        let core = navrl_learner::run(s.clone(), cfg.learner(), core, keys, id, io, async move {
             stop.await;
             shared.stop.store(true, std::sync::atomic::Ordering::Relaxed);
         })

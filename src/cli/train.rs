@@ -266,7 +266,7 @@ async fn embedded(mut cfg: NavrlConfig, run_dir: PathBuf, resume: bool, quiet: b
         }
         let s = open_session(&peer_net).await.context("learner session")?;
         sessions.push(s.clone());
-        Some(tokio::spawn(navrl_learner::run(s, cfg.learner.clone(), core, keys.clone(), "learner-0".into(), io, async move {
+        Some(tokio::spawn(navrl_learner::run(s, cfg.learner(), core, keys.clone(), "learner-0".into(), io, async move {
             let _ = stop_learner_rx.await;
         })))
     } else {

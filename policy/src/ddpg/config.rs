@@ -61,11 +61,15 @@ pub struct DdpgConfig {
     /// however far from the data the actor asks (Ball et al., 2023, RLPD).
     /// `false` is the paper's critic.
     pub critic_norm: bool,
+    /// beta of the importance weights (N P(i))^-beta / max_j, with which a
+    /// prioritised table's samples weigh the critic's loss (`replay.table =
+    /// "prioritized"`; 0.2, Acme's DQN). Batches without probabilities weigh 1 each.
+    pub importance_exponent: f64,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3, critic_norm: false }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3, critic_norm: false, importance_exponent: 0.2 }
     }
 }
 
@@ -104,6 +108,9 @@ impl DdpgConfig {
         if !(1..=MAX_N_STEP).contains(&self.n_step) {
             return Err(format!("`ddpg.n_step` must be in 1..={MAX_N_STEP}, got {}", self.n_step));
         }
+        if !(0.0..=1.0).contains(&self.importance_exponent) {
+            return Err(format!("`ddpg.importance_exponent` must be in [0, 1], got {}", self.importance_exponent));
+        }
         Ok(())
     }
 }
@@ -123,6 +130,7 @@ mod tests {
             (DdpgConfig { batch: 0, ..Default::default() }, "ddpg.batch"),
             (DdpgConfig { policy_delay: 0, ..Default::default() }, "ddpg.policy_delay"),
             (DdpgConfig { n_step: 0, ..Default::default() }, "ddpg.n_step"),
+            (DdpgConfig { importance_exponent: f64::NAN, ..Default::default() }, "ddpg.importance_exponent"),
             (DdpgConfig { n_step: MAX_N_STEP + 1, ..Default::default() }, "ddpg.n_step"),
         ];
         for (c, key) in bad {

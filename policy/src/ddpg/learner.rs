@@ -74,6 +74,10 @@ pub struct Ddpg<T: Real> {
     bootstrap: Vec<T>,
     /// The action before each next state: `act` for one step, the horizon's last for n.
     alast: DMatrix<T>,
+    /// Importance weights of the critic's loss; empty: 1 each.
+    weight: Vec<T>,
+    /// |Q - y| of the first critic at the last critic step: new priorities.
+    td_abs: Vec<f32>,
     z: DMatrix<T>,
     y: DMatrix<T>,
     dq: DMatrix<T>,
@@ -118,6 +122,8 @@ impl<T: Real> Ddpg<T> {
             reward: vec![],
             bootstrap: vec![],
             alast: e(),
+            weight: vec![],
+            td_abs: vec![],
             z: e(),
             y: e(),
             dq: e(),
@@ -198,6 +204,7 @@ impl<T: Real> Ddpg<T> {
             }
         }
         self.reward = b.reward.iter().map(|r| T::of_f32(*r)).collect();
+        self.weight = b.weight.iter().map(|w| T::of_f32(*w)).collect();
         let gamma = self.cfg.gamma;
         self.bootstrap = (0..n)
             .map(|k| {
@@ -275,7 +282,8 @@ impl<T: Real> Ddpg<T> {
 
     /// Critic loss L = mean (Q - y)^2 + lambda1 mean ||z^||_1 (plus mean (Q2 - y)^2
     /// with the twin), with its gradients in the critics' and the encoder's params.
-    /// Keeps z^ for the actor step.
+    /// With importance weights w, each (Q - y)^2 is w_k (Q - y)^2. Keeps z^ for the
+    /// actor step and |Q - y| for priorities.
     pub fn critic_step_grads(&mut self) -> UpdateStats {
         self.targets();
         let n = self.reward.len();
@@ -291,12 +299,17 @@ impl<T: Real> Ddpg<T> {
         let q = self.critic.forward(&self.z, &self.act);
         ensure(&mut self.dq, 1, n);
         let (mut loss, mut qm, mut ym) = (T::zero(), T::zero(), T::zero());
+        // A weight of 1 multiplies exactly: unweighted batches keep their bits.
+        let w = |k: usize| self.weight.get(k).copied().unwrap_or(T::one());
+        self.td_abs.clear();
         for k in 0..n {
             let d = q[k] - self.y[k];
-            loss += d * d;
+            let wd = w(k) * d;
+            loss += wd * d;
             qm += q[k];
             ym += self.y[k];
-            self.dq[k] = T::f(2.0) * d / nf;
+            self.dq[k] = T::f(2.0) * wd / nf;
+            self.td_abs.push(d.abs().to_f32());
         }
         let zl1 = self.z.as_slice().iter().map(|v| v.abs()).sum::<T>() / nf;
         let enc = self.encoder.is_some();
@@ -310,8 +323,9 @@ impl<T: Real> Ddpg<T> {
             ensure(&mut self.dq2, 1, n);
             for k in 0..n {
                 let d = q2[k] - self.y[k];
-                loss += d * d;
-                self.dq2[k] = T::f(2.0) * d / nf;
+                let wd = w(k) * d;
+                loss += wd * d;
+                self.dq2[k] = T::f(2.0) * wd / nf;
             }
             let dz2 = c2.backward_latent(&self.dq2, enc);
             if enc {
@@ -337,6 +351,11 @@ impl<T: Real> Ddpg<T> {
             z_l1: (zl1 / T::f(self.z.nrows() as f64)).to_f32(),
             ..Default::default()
         }
+    }
+
+    /// |Q - y| per transition of the last critic step (the first critic's).
+    pub fn td_abs(&self) -> &[f32] {
+        &self.td_abs
     }
 
     /// d/dz^ of the actor's loss -mean Q(z^, mu(z^)) + lambda2 mean ||mu(z^) - a_{t-1}||^2,
@@ -546,6 +565,57 @@ mod tests {
             worst = worst.max(crate::gradcheck::max_rel_err(&g, &num));
         }
         worst
+    }
+
+    /// Importance weights scale each transition's squared TD error in the loss and in
+    /// its gradient; weights of 1 give the unweighted update bit for bit; |Q - y| is
+    /// the first critic's.
+    #[test]
+    fn weighted_critic_loss_matches_finite_differences() {
+        for twin_critic in [false, true] {
+            let arch = small(Variant::Full);
+            let cfg = DdpgConfig { lambda1: 0.05, twin_critic, target_noise: 0.0, ..Default::default() };
+            let mut d = Ddpg::<f64>::new(arch.clone(), cfg, 3);
+            sharpen(&mut d);
+            d.learn_normalizer = false;
+            let mut b = batch(&arch, 9, 4);
+            d.load_batch(&b);
+            let plain = d.clone();
+            b.weight = (0..9).map(|k| 0.1 + 0.2 * k as f32).collect();
+            d.load_batch(&b);
+            d.critic_step_grads();
+            let exact = |dd: &mut Ddpg<f64>| -> f64 {
+                dd.targets();
+                let z = dd.encoder.as_mut().unwrap().forward(&dd.e, &dd.aprev).clone();
+                let q = dd.critic.forward(&z, &dd.act).clone();
+                let n = q.len() as f64;
+                let w = dd.weight.clone();
+                let wsq = |q: &DMatrix<f64>, y: &DMatrix<f64>| q.iter().zip(y.iter()).zip(&w).map(|((a, b), w)| w * (a - b).powi(2)).sum::<f64>() / n;
+                let mut l = wsq(&q, &dd.y);
+                if let Some(c) = &mut dd.critic2 {
+                    let q2 = c.forward(&z, &dd.act).clone();
+                    l += wsq(&q2, &dd.y);
+                }
+                l + dd.cfg.lambda1 * z.iter().map(|v| v.abs()).sum::<f64>() / n
+            };
+            let err = check_group(&d, "critic", &exact);
+            assert!(err < 1e-5, "twin {twin_critic}: weighted critic loss gradient error {err}");
+            let mut dd = d.clone();
+            dd.targets();
+            let z = dd.encoder.as_mut().unwrap().forward(&dd.e, &dd.aprev).clone();
+            let q = dd.critic.forward(&z, &dd.act).clone();
+            for k in 0..9 {
+                assert!((d.td_abs()[k] as f64 - (q[k] - dd.y[k]).abs()).abs() < 1e-5, "td {k}");
+            }
+            // Weights of 1 are the unweighted update.
+            let mut ones = plain.clone();
+            ones.weight = vec![1.0; 9];
+            let mut none = plain.clone();
+            let (a, c) = (ones.critic_step_grads(), none.critic_step_grads());
+            assert_eq!(a, c);
+            assert_eq!(grads(&ones, "critic"), grads(&none, "critic"));
+            assert_ne!(grads(&d, "critic"), grads(&none, "critic"), "the weights change the gradient");
+        }
     }
 
     #[test]

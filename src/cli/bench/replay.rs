@@ -1,7 +1,9 @@
 //! `navrl bench replay`: the replay server over Zenoh on TCP loopback, ingesting in
 //! memory, logged without fsync, and logged with fsync (`navrl replay-server`'s
 //! default), then sampling from the last; and the time a snapshot of a full table of
-//! the default capacity takes to encode.
+//! the default capacity takes to encode. With `--table prioritized` the server holds a
+//! prioritised table and every batch served sends its priorities back, as the learner
+//! does.
 
 use anyhow::Result;
 use clap::Args;
@@ -20,6 +22,9 @@ pub struct ReplayBench {
     inflight: usize,
     #[arg(long, default_value_t = 256)]
     batch: u32,
+    /// The table kind: uniform (the default) or prioritized.
+    #[arg(long, default_value = "uniform")]
+    table: String,
     #[arg(long)]
     json: bool,
 }
@@ -110,8 +115,11 @@ pub async fn run(b: ReplayBench) -> Result<()> {
             stats_interval_ms: 100,
             data_dir: (keep != Keep::Memory).then(|| dir.path().to_path_buf()),
             fsync: keep == Keep::Fsync,
+            table: b.table.clone(),
             ..Default::default()
         };
+        let kind = cfg.table_kind().map_err(anyhow::Error::msg)?;
+        anyhow::ensure!(kind != navrl_proto::TableKind::Fifo, "bench replay samples a uniform or prioritized table, not fifo");
         let (tx, rx) = tokio::sync::watch::channel(Default::default());
         let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let srv = tokio::spawn(navrl_replay::run(server.clone(), cfg, dims, keys.clone(), "bench".into(), 1, Some(tx), async move {
@@ -129,7 +137,7 @@ pub async fn run(b: ReplayBench) -> Result<()> {
             println!("ingest {what}: {} transitions acknowledged in {:.2} s in messages of {n} ({message_bytes} bytes): {:.0} transitions/s", got.acked, got.seconds, got.acked as f64 / got.seconds);
         }
         if keep == Keep::Fsync {
-            sampled = Some(sample(&client, &keys, &b).await);
+            sampled = Some(sample(&client, &keys, &b, kind).await?);
         }
         let _ = stop_tx.send(());
         let _ = srv.await;
@@ -145,7 +153,7 @@ pub async fn run(b: ReplayBench) -> Result<()> {
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "replay", "ingest_transitions_per_s": rates[2].round(), "ingest_no_fsync_per_s": rates[1].round(), "ingest_memory_per_s": rates[0].round(), "fsync_cost": ((1.0 - rates[2] / rates[1]) * 1000.0).round() / 1000.0, "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": s.per_s.round(), "sample_batch": b.batch, "sample_bytes": s.bytes, "inflight": b.inflight, "sample_p50_ms": (s.p50_ms * 1000.0).round() / 1000.0, "sample_p99_ms": (s.p99_ms * 1000.0).round() / 1000.0, "snapshot_items": snap.items, "snapshot_bytes": snap.bytes, "snapshot_encode_ms": snap.ms.round()})
+        serde_json::json!({"bench": "replay", "table": b.table, "ingest_transitions_per_s": rates[2].round(), "ingest_no_fsync_per_s": rates[1].round(), "ingest_memory_per_s": rates[0].round(), "fsync_cost": ((1.0 - rates[2] / rates[1]) * 1000.0).round() / 1000.0, "per_message": n, "message_bytes": message_bytes, "sample_batches_per_s": s.per_s.round(), "sample_batch": b.batch, "sample_bytes": s.bytes, "inflight": b.inflight, "sample_p50_ms": (s.p50_ms * 1000.0).round() / 1000.0, "sample_p99_ms": (s.p99_ms * 1000.0).round() / 1000.0, "snapshot_items": snap.items, "snapshot_bytes": snap.bytes, "snapshot_encode_ms": snap.ms.round()})
     );
     Ok(())
 }
@@ -181,13 +189,16 @@ struct Sampled {
     p99_ms: f64,
 }
 
-/// `inflight` sample queries outstanding for `seconds`, batches of `batch`.
-async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBench) -> Sampled {
-    use navrl_proto::{encode, SampleRequest, TableKind};
+/// `inflight` sample queries outstanding for `seconds`, batches of `batch`; from a
+/// prioritised table each reply's keys go back as a priority update.
+async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBench, table: navrl_proto::TableKind) -> Result<Sampled> {
+    use navrl_proto::{decode_unvalidated, encode, F32s, PriorityUpdate, SampleBatch, SampleRequest, TableKind};
+    let priorities = client.declare_publisher(keys.priorities()).congestion_control(zenoh::qos::CongestionControl::Drop).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
     let mut lat = vec![];
     let mut set = tokio::task::JoinSet::new();
     let t1 = Instant::now();
-    let req = encode(&SampleRequest { batch: b.batch, table: TableKind::Uniform, seed: None, wait_for_inserted: 0 });
+    let req = encode(&SampleRequest { batch: b.batch, table, seed: None, wait_for_inserted: 0 });
+    let prioritized = table == TableKind::Prioritized;
     let mut served = 0u64;
     let mut bytes = 0usize;
     loop {
@@ -197,15 +208,22 @@ async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBen
                 let t = Instant::now();
                 let replies = c.get(&k).payload(r).timeout(Duration::from_secs(5)).await.ok()?;
                 let reply = replies.recv_async().await.ok()?;
-                let len = reply.result().ok()?.payload().len();
-                Some((t.elapsed(), len))
+                let payload = reply.result().ok()?.payload().to_bytes();
+                let took = t.elapsed();
+                // The keys, for the priority update, decoded after the latency is taken.
+                let key = if prioritized { decode_unvalidated::<SampleBatch>(&payload).ok()?.key } else { vec![] };
+                Some((took, payload.len(), key))
             });
         }
         match set.join_next().await {
-            Some(Ok(Some((d, len)))) => {
+            Some(Ok(Some((d, len, key)))) => {
                 served += 1;
                 bytes = len;
                 lat.push(d.as_secs_f64() * 1e3);
+                if !key.is_empty() {
+                    let priority = F32s(key.iter().map(|k| (k % 7) as f32 * 0.5).collect());
+                    priorities.put(encode(&PriorityUpdate { key, priority })).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+                }
             }
             Some(_) => {}
             None => break,
@@ -214,5 +232,5 @@ async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBen
     let seconds = t1.elapsed().as_secs_f64();
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| if lat.is_empty() { f64::NAN } else { lat[((lat.len() as f64 * p) as usize).min(lat.len() - 1)] };
-    Sampled { served, bytes, seconds, per_s: served as f64 / seconds, p50_ms: q(0.5), p99_ms: q(0.99) }
+    Ok(Sampled { served, bytes, seconds, per_s: served as f64 / seconds, p50_ms: q(0.5), p99_ms: q(0.99) })
 }

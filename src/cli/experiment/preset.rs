@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 16] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "default", "tiny"];
+const PRESETS: [&str; 17] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -185,6 +185,9 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // Against the collisions: a LayerNorm before each hidden ReLU of the critics, so
         // that their values stay bounded for actions the data never took.
         "critic" => vec![full(), departure("critic-norm", "a LayerNorm before each hidden ReLU of both critics (ddpg.critic_norm, off by default)", |c| c.ddpg.critic_norm = true), dwa()],
+        // Replay that draws the transitions the critic gets most wrong more often (the
+        // rare collisions among them), weighed back by importance weights.
+        "prioritized" => vec![full(), departure("prioritized", "prioritised replay: drawn in proportion to |TD error|^0.6, importance weights of beta 0.2 (replay.table = prioritized, uniform by default)", |c| c.replay.table = "prioritized".into()), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.

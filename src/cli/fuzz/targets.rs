@@ -7,7 +7,7 @@ use navrl_inference::controller::Observation;
 use navrl_inference::inputs::{self, Odom, Plan, Scan};
 use navrl_inference::{Controller, RobotConfig};
 use navrl_policy::{Arch, Bundle, Ddpg, Policy, Ppo};
-use navrl_proto::{decode, encode, Command, Dims, SampleBatch, SampleRequest, SensorFrame, Stats, TableKind, TransitionBatch, Weights, F32s};
+use navrl_proto::{decode, encode, Command, Dims, PriorityUpdate, SampleBatch, SampleRequest, SensorFrame, Stats, TableKind, TransitionBatch, Weights, F32s};
 use navrl_replay::persist::Persistence;
 use navrl_replay::{ReplayConfig, ReplayState};
 use navrl_ros2::msg as ros;
@@ -120,6 +120,7 @@ fn wire_seeds() -> Vec<Vec<u8>> {
         encode(&Stats::Robot(navrl_proto::RobotStats { robot: "r1".into(), ..Default::default() })),
         encode(&frame()),
         encode(&Command { stamp_ns: 5, v: 0.1, w: 0.0, policy_version: 1, safe_stop: false, reason: String::new() }),
+        encode(&PriorityUpdate { key: vec![0, 2, 9], priority: F32s(vec![0.5, 2.0, 0.0]) }),
     ]
 }
 
@@ -164,6 +165,16 @@ fn wire(ctx: &mut Ctx, b: &[u8]) -> Outcome {
             format!("frame: {}", decide(ctx, &scan, [odom.pose.x as f32, odom.pose.y as f32, odom.pose.yaw as f32], [odom.v, odom.w], goal))
         }
         navrl_proto::Kind::Command => format!("command {}", decode::<Command>(b, &D).map_err(e)?.safe_stop),
+        navrl_proto::Kind::Priorities => {
+            // As a prioritised table takes them, then samples.
+            let u = decode::<PriorityUpdate>(b, &D).map_err(e)?;
+            let (mut st, _) = ReplayState::open(ReplayConfig { table: "prioritized".into(), ..replay_cfg(None) }, D, 1)?;
+            st.offer(Some("w0"), &encode(&batch("w0", 1, 0, 5)));
+            st.drain_pending();
+            let applied = st.prioritize(&u)?;
+            let got = st.try_sample(&SampleRequest { batch: 4, table: TableKind::Prioritized, seed: Some(1), wait_for_inserted: 0 }).map(|s| s.len()).unwrap_or(0);
+            format!("priorities: {} applied, sampled {got}", applied.min(5))
+        }
     })
 }
 
