@@ -106,6 +106,21 @@ impl ReplayConfig {
         }
     }
 
+    /// The table kind, with a prioritised table's own limits: not in lockstep (`lockstep`:
+    /// whether the run is), and an exponent in [0, 1].
+    pub fn checked_table_kind(&self, lockstep: bool) -> Result<TableKind, String> {
+        let kind = self.table_kind()?;
+        if kind == TableKind::Prioritized {
+            if lockstep {
+                return Err("replay.table `prioritized` does not run in lockstep: the learner's priority updates would race the round's samples, and the run would not repeat".into());
+            }
+            if !(self.priority_exponent.is_finite() && (0.0..=1.0).contains(&self.priority_exponent)) {
+                return Err(format!("replay.priority_exponent must be in [0, 1], got {}", self.priority_exponent));
+            }
+        }
+        Ok(kind)
+    }
+
     pub fn limits(&self) -> Limits {
         Limits { window: self.dedup_window, max_ranges: self.dedup_max_ranges }
     }
@@ -200,7 +215,7 @@ pub struct ReplayState {
 impl ReplayState {
     /// Builds the state, reloading snapshots and logs from `data_dir` if present.
     pub fn open(cfg: ReplayConfig, dims: Dims, seed: u64) -> Result<(ReplayState, LoadReport), String> {
-        let kind = cfg.table_kind()?;
+        let kind = cfg.checked_table_kind(cfg.lockstep)?;
         let fifo = kind == TableKind::Fifo;
         let mut persist = match &cfg.data_dir {
             Some(d) => Some(Persistence::open(d).map_err(|e| e.to_string())?),
@@ -214,12 +229,6 @@ impl ReplayState {
         let mut report = report;
         let mut state = state;
         if kind == TableKind::Prioritized {
-            if cfg.lockstep {
-                return Err("replay.table `prioritized` does not run in lockstep: the learner's priority updates would race the round's samples, and the run would not repeat".into());
-            }
-            if !(cfg.priority_exponent.is_finite() && (0.0..=1.0).contains(&cfg.priority_exponent)) {
-                return Err(format!("replay.priority_exponent must be in [0, 1], got {}", cfg.priority_exponent));
-            }
             state.table = state.table.prioritized(cfg.priority_exponent);
         }
         if state.table.obs_dim != dims.obs_dim || state.table.act_dim != dims.act_dim || state.table.is_fifo() != fifo {

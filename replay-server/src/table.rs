@@ -259,36 +259,35 @@ impl Table {
         out
     }
 
-    /// The key (insert number) of the item in slot `s`.
+    /// The key (insert number) of the item in slot `s`: the oldest held item's key
+    /// plus how old it is.
     fn key_of(&self, s: usize) -> u64 {
-        let back = (self.head + self.capacity - 1 - s) % self.capacity;
-        self.inserted - 1 - back as u64
+        let i = (s + self.capacity - self.slot(0)) % self.capacity;
+        self.inserted - self.len as u64 + i as u64
     }
 
     /// The slot of the item with key `key`, if it is still held.
     fn slot_of(&self, key: u64) -> Option<usize> {
-        let back = self.inserted.checked_sub(key.checked_add(1)?)?;
-        (back < self.len as u64).then(|| (self.head + self.capacity - 1 - back as usize) % self.capacity)
+        let i = key.checked_sub(self.inserted - self.len as u64)?;
+        (i < self.len as u64).then(|| self.slot(i as usize))
     }
 
     /// `n` items drawn with replacement in proportion to priority^alpha, with their
     /// keys and probabilities (empty if the table is not prioritised or is empty).
     pub fn sample_prioritized<R: Rng + ?Sized>(&mut self, n: usize, rng: &mut R) -> SampleBatch {
         let mut out = self.batch_with_capacity(n);
-        let Some(tree) = self.prio.take() else { return out };
-        if self.len > 0 {
-            out.key.reserve(n);
-            out.probability.0.reserve(n);
-            for _ in 0..n {
-                let Some((s, p)) = tree.draw(rng) else { break };
-                self.gather(&mut out, s);
-                out.key.push(self.key_of(s));
-                // Never 0 on the wire, however small the share.
-                out.probability.0.push((p as f32).max(f32::MIN_POSITIVE));
-            }
-            self.sampled += out.len() as u64;
+        let Some(tree) = &self.prio else { return out };
+        out.key.reserve(n);
+        out.probability.0.reserve(n);
+        // An empty table's tree has no weight: nothing is drawn.
+        for _ in 0..n {
+            let Some((s, p)) = tree.draw(rng) else { break };
+            self.gather(&mut out, s);
+            out.key.push(self.key_of(s));
+            // Never 0 on the wire, however small the share.
+            out.probability.0.push((p as f32).max(f32::MIN_POSITIVE));
         }
-        self.prio = Some(tree);
+        self.sampled += out.len() as u64;
         out
     }
 

@@ -113,16 +113,13 @@ impl NavrlConfig {
         if self.replay.capacity == 0 {
             return Err("`replay.capacity` must be at least 1".into());
         }
-        self.replay.table_kind()?;
+        self.replay.checked_table_kind(self.run.lockstep)?;
         pos("replay.limiter.samples_per_insert", self.replay.limiter.samples_per_insert)?;
         if self.arch.variant.is_ppo() && self.replay.table != "fifo" {
             return Err("variant `ppo` needs `replay.table = \"fifo\"`".into());
         }
         if !self.arch.variant.is_ppo() && self.replay.table == "fifo" {
             return Err(format!("variant `{}` needs `replay.table = \"uniform\"` or `\"prioritized\"`", self.arch.variant.name()));
-        }
-        if self.run.lockstep && self.replay.table == "prioritized" {
-            return Err("`replay.table = \"prioritized\"` does not run with `run.lockstep`: the learner's priority updates would race the round's samples, and the run would not repeat".into());
         }
         if self.worker.publish_every == 0 {
             return Err("`worker.publish_every` must be at least 1".into());
@@ -194,6 +191,8 @@ mod tests {
             ("[run]\nworkers = 0\n", "run.workers"),
             ("[run]\nname = \"a/b\"\n", "run.name"),
             ("[replay]\ntable = \"stack\"\n", "replay.table"),
+            ("[replay]\ntable = \"prioritized\"\npriority_exponent = 2.0\n", "replay.priority_exponent"),
+            ("[run]\nlockstep = true\n[replay]\ntable = \"prioritized\"\n", "replay.table"),
             ("[ddpg]\nlearning_rate = 1\n", "learning_rate"),
             ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
