@@ -283,8 +283,11 @@ fn partition(t: &mut Table) {
     std::thread::sleep(Duration::from_secs(30u64.saturating_sub(t0.elapsed().as_secs()).max(3)));
     let b = steps(&c);
     assert_eq!(a, b, "paused workers take no step");
+    let before = c.acked();
     replay.signal(libc::SIGCONT);
-    std::thread::sleep(Duration::from_secs(4));
+    // Each worker reconnects on Zenoh's retry schedule, seconds apart after a long outage:
+    // wait for its buffer to be acknowledged rather than for a fixed time.
+    c.wait("both buffers acknowledged after the partition", Duration::from_secs(30), |s| s.workers.iter().all(|(k, w)| w.acknowledged >= before.get(k).copied().unwrap_or(0) + 30_000));
     let summaries: Vec<_> = workers.iter_mut().map(|w| stop(w, "a worker")).collect();
     let st = stop(&mut replay, "the replay server");
     for w in &summaries {
