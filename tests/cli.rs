@@ -65,6 +65,25 @@ fn assert_identical_episodes(csv: &str, controllers: usize) {
     }
 }
 
+/// A run on a prioritised table: the learner's priority updates reach the replay
+/// server and are applied (its last log line counts them).
+#[test]
+fn train_on_a_prioritized_table_applies_the_learners_priorities() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_config(dir.path(), "[replay]\ntable = \"prioritized\"\n");
+    let out = navrl()
+        .args(["train", "--quiet", "--config", cfg.to_str().unwrap(), "--runs-dir", dir.path().to_str().unwrap(), "--name", "per", "--max-updates", "300", "--minutes", "2", "--final-eval-scenarios", "1"])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{log}");
+    let set: u64 = log
+        .lines()
+        .find_map(|l| l.split("replay: ").nth(1)?.split(" priorities set").next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no count of priorities set: {log}"));
+    assert!(set >= 256, "{set} priorities set, fewer than one batch: {log}");
+}
+
 #[test]
 fn train_tiny_then_eval_and_resume() {
     let dir = tempfile::tempdir().unwrap();
