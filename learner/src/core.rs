@@ -63,11 +63,26 @@ pub fn importance_weights(probability: &[f32], table_size: u64, beta: f64) -> Ve
     w.iter().map(|x| if max > 0.0 && max.is_finite() { (x / max) as f32 } else { 1.0 }).collect()
 }
 
+/// The actor's importance weights: the same (N P(i))^-beta, divided by the batch's
+/// mean instead of its largest, so that the actor's step keeps the size of an
+/// unweighted one. Empty where beta is 0 or the batch has no probabilities: every
+/// sample then weighs 1, bit for bit as without the correction.
+pub fn actor_importance_weights(probability: &[f32], table_size: u64, beta: f64) -> Vec<f32> {
+    if beta == 0.0 || probability.is_empty() {
+        return vec![];
+    }
+    let w = importance_weights(probability, table_size, beta);
+    let mean = w.iter().map(|x| f64::from(*x)).sum::<f64>() / w.len() as f64;
+    w.iter().map(|x| if mean > 0.0 && mean.is_finite() { (f64::from(*x) / mean) as f32 } else { 1.0 }).collect()
+}
+
 /// A sample batch as the policy crate's batch (moves the arrays, no copy), with the
-/// importance weights of exponent `beta` if it came from a prioritised table.
-pub fn to_batch(s: SampleBatch, beta: f64) -> Batch {
+/// critic's importance weights of exponent `beta` and the actor's of `actor_beta` if
+/// it came from a prioritised table.
+pub fn to_batch(s: SampleBatch, beta: f64, actor_beta: f64) -> Batch {
     Batch {
         weight: importance_weights(&s.probability.0, s.table_size, beta),
+        actor_weight: actor_importance_weights(&s.probability.0, s.table_size, actor_beta),
         obs_dim: s.obs_dim as usize,
         act_dim: s.act_dim as usize,
         obs: s.obs.0,
@@ -115,12 +130,12 @@ impl LearnerCore {
         self.updates += 1;
         match &mut self.algo {
             Algo::Ddpg(d) => {
-                let b = to_batch(s, d.cfg.importance_exponent);
+                let b = to_batch(s, d.cfg.importance_exponent, d.cfg.actor_importance_exponent);
                 let st = d.update(&b);
                 TrainStats { critic_loss: st.critic_loss, actor_loss: st.actor_loss, q_mean: st.q_mean }
             }
             Algo::Ppo(p) => {
-                let st = p.update(&to_batch(s, 0.0));
+                let st = p.update(&to_batch(s, 0.0, 0.0));
                 TrainStats { critic_loss: st.value_loss, actor_loss: st.policy_loss, q_mean: st.entropy }
             }
         }
@@ -232,6 +247,19 @@ mod tests {
         assert_eq!(importance_weights(&[0.25; 4], 4, 0.4), vec![1.0; 4], "uniform shares weigh 1");
         assert!(importance_weights(&[], 4, 0.4).is_empty());
         assert_eq!(importance_weights(&[0.5, 0.5], 2, 0.0), vec![1.0, 1.0], "beta 0: no correction");
+    }
+
+    #[test]
+    fn actor_importance_weights_average_one_and_undo_the_priorities_at_beta_one() {
+        let p = [0.1f32, 0.2, 0.3, 0.4];
+        let w = actor_importance_weights(&p, 4, 1.0);
+        let mean = w.iter().sum::<f32>() / 4.0;
+        assert!((mean - 1.0).abs() < 1e-6, "mean {mean}");
+        // At beta 1, w_i P(i) is one constant: the weighted expectation is the uniform one.
+        let wp: Vec<f32> = w.iter().zip(&p).map(|(w, p)| w * p).collect();
+        assert!(wp.iter().all(|x| (x - wp[0]).abs() < 1e-6), "{wp:?}");
+        assert!(actor_importance_weights(&p, 4, 0.0).is_empty(), "beta 0: no weights at all");
+        assert!(actor_importance_weights(&[], 4, 1.0).is_empty(), "a uniform table's batch: no weights");
     }
 
     #[test]

@@ -31,6 +31,9 @@ pub struct Batch {
     pub last_action: Vec<f32>,
     /// Importance weights of the critic's loss (prioritised replay). Empty: 1 each.
     pub weight: Vec<f32>,
+    /// Importance weights of the actor's loss (`ddpg.actor_importance_exponent`).
+    /// Empty: 1 each.
+    pub actor_weight: Vec<f32>,
 }
 
 impl Batch {
@@ -65,6 +68,9 @@ impl Batch {
         }
         if !self.weight.is_empty() {
             chk("weight", self.weight.len(), n)?;
+        }
+        if !self.actor_weight.is_empty() {
+            chk("actor_weight", self.actor_weight.len(), n)?;
         }
         Ok(())
     }

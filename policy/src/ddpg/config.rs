@@ -65,11 +65,18 @@ pub struct DdpgConfig {
     /// prioritised table's samples weigh the critic's loss (`replay.table =
     /// "prioritized"`; 0.2, Acme's DQN). Batches without probabilities weigh 1 each.
     pub importance_exponent: f64,
+    /// beta of the importance weights of the actor's loss on a prioritised table's
+    /// samples, self-normalised to a mean of 1 so that the actor's step size stays
+    /// the uniform one. 0 (the default): the actor weighs every sample alike, so it
+    /// trains mostly on the transitions of large TD error; 1: in expectation it
+    /// trains on the uniform distribution, as Saglam et al. (2022, LA3P) argue an
+    /// actor should, from the same batch.
+    pub actor_importance_exponent: f64,
 }
 
 impl Default for DdpgConfig {
     fn default() -> Self {
-        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3, critic_norm: false, importance_exponent: 0.2 }
+        DdpgConfig { actor_lr: 1e-4, critic_lr: 1e-3, gamma: 0.99, tau: 0.005, batch: 256, lambda1: 1e-4, lambda2: 0.05, grad_clip: Some(10.0), deploy_target: true, deploy_tau: 2e-4, twin_critic: true, target_noise: 0.2, target_noise_clip: 0.5, actor_trains_encoder: false, policy_delay: 1, n_step: 3, critic_norm: false, importance_exponent: 0.2, actor_importance_exponent: 0.0 }
     }
 }
 
@@ -111,6 +118,9 @@ impl DdpgConfig {
         if !(0.0..=1.0).contains(&self.importance_exponent) {
             return Err(format!("`ddpg.importance_exponent` must be in [0, 1], got {}", self.importance_exponent));
         }
+        if !(0.0..=1.0).contains(&self.actor_importance_exponent) {
+            return Err(format!("`ddpg.actor_importance_exponent` must be in [0, 1], got {}", self.actor_importance_exponent));
+        }
         Ok(())
     }
 }
@@ -131,6 +141,7 @@ mod tests {
             (DdpgConfig { policy_delay: 0, ..Default::default() }, "ddpg.policy_delay"),
             (DdpgConfig { n_step: 0, ..Default::default() }, "ddpg.n_step"),
             (DdpgConfig { importance_exponent: f64::NAN, ..Default::default() }, "ddpg.importance_exponent"),
+            (DdpgConfig { actor_importance_exponent: 1.5, ..Default::default() }, "ddpg.actor_importance_exponent"),
             (DdpgConfig { n_step: MAX_N_STEP + 1, ..Default::default() }, "ddpg.n_step"),
         ];
         for (c, key) in bad {

@@ -76,6 +76,8 @@ pub struct Ddpg<T: Real> {
     alast: DMatrix<T>,
     /// Importance weights of the critic's loss; empty: 1 each.
     weight: Vec<T>,
+    /// Importance weights of the actor's loss; empty: 1 each.
+    actor_weight: Vec<T>,
     /// |Q - y| of the first critic at the last critic step: new priorities.
     td_abs: Vec<f32>,
     z: DMatrix<T>,
@@ -123,6 +125,7 @@ impl<T: Real> Ddpg<T> {
             bootstrap: vec![],
             alast: e(),
             weight: vec![],
+            actor_weight: vec![],
             td_abs: vec![],
             z: e(),
             y: e(),
@@ -205,6 +208,7 @@ impl<T: Real> Ddpg<T> {
         }
         self.reward = b.reward.iter().map(|r| T::of_f32(*r)).collect();
         self.weight = b.weight.iter().map(|w| T::of_f32(*w)).collect();
+        self.actor_weight = b.actor_weight.iter().map(|w| T::of_f32(*w)).collect();
         let gamma = self.cfg.gamma;
         self.bootstrap = (0..n)
             .map(|k| {
@@ -366,13 +370,15 @@ impl<T: Real> Ddpg<T> {
         let l2 = self.lambda2();
         let a = self.actor.forward(&self.z).clone();
         self.critic.forward(&self.z, &a);
-        let dq = DMatrix::from_element(1, n, -T::one() / nf);
+        let w = |k: usize| self.actor_weight.get(k).copied().unwrap_or(T::one());
+        let dq = DMatrix::from_fn(1, n, |_, k| -w(k) / nf);
         let g = self.critic.input_grads(&dq);
         let latent = self.z.nrows();
         let mut dz = g.rows(0, latent).into_owned();
         let mut da = g.rows(latent, a.nrows()).into_owned();
-        for ((d, a), p) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()) {
-            *d += T::f(2.0) * l2 * (*a - *p) / nf;
+        let ad = da.nrows();
+        for (i, ((d, a), p)) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()).enumerate() {
+            *d += T::f(2.0) * l2 * w(i / ad) * (*a - *p) / nf;
         }
         dz += self.actor.input_grad(&da);
         dz
@@ -380,28 +386,35 @@ impl<T: Real> Ddpg<T> {
 
     /// Actor loss L = -mean Q(z^, mu(z^)) + lambda2 mean ||mu(z^) - a_{t-1}||^2 on the
     /// detached z^ of the critic step (eq. 8 and 13); gradients in the actor only.
-    /// Returns (loss, mean smoothness term).
+    /// With actor importance weights w, each transition's term is weighed by w_k.
+    /// Returns (loss, mean unweighted smoothness term).
     pub fn actor_step_grads(&mut self) -> (T, T) {
         let n = self.reward.len();
         let nf = T::f(n as f64);
         let l2 = self.lambda2();
         let a = self.actor.forward(&self.z).clone();
         let q = self.critic.forward(&self.z, &a);
-        let qmean = q.as_slice().iter().copied().sum::<T>() / nf;
+        // A weight of 1 multiplies exactly: unweighted batches keep their bits.
+        let w = |k: usize| self.actor_weight.get(k).copied().unwrap_or(T::one());
+        let qmean = q.as_slice().iter().enumerate().map(|(k, q)| w(k) * *q).sum::<T>() / nf;
         ensure(&mut self.dq, 1, n);
-        self.dq.as_mut_slice().fill(-T::one() / nf);
+        for (k, d) in self.dq.as_mut_slice().iter_mut().enumerate() {
+            *d = -w(k) / nf;
+        }
         let dqda = self.critic.action_grad(&self.dq);
         ensure(&mut self.da, dqda.nrows(), n);
         self.da.copy_from(dqda);
-        let mut smooth = T::zero();
-        for ((d, a), p) in self.da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()) {
+        let ad = self.da.nrows();
+        let (mut smooth, mut smooth_w) = (T::zero(), T::zero());
+        for (i, ((d, a), p)) in self.da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()).enumerate() {
             let diff = *a - *p;
             smooth += diff * diff;
-            *d += T::f(2.0) * l2 * diff / nf;
+            smooth_w += w(i / ad) * diff * diff;
+            *d += T::f(2.0) * l2 * w(i / ad) * diff / nf;
         }
         self.actor.backward(&self.da);
-        let smooth = smooth / nf;
-        (-qmean + l2 * smooth, smooth)
+        // The loss as weighted; the smoothness reported as measured, unweighted.
+        (-qmean + l2 * (smooth_w / nf), smooth / nf)
     }
 
     /// Polyak averaging of all three target networks (tau of Table 4).
@@ -616,6 +629,58 @@ mod tests {
             assert_eq!(grads(&ones, "critic"), grads(&none, "critic"));
             assert_ne!(grads(&d, "critic"), grads(&none, "critic"), "the weights change the gradient");
         }
+    }
+
+    /// Actor importance weights scale each transition's -Q and smoothness term in the
+    /// actor's loss and gradient, and in the encoder's share of it when the actor
+    /// trains the encoder; weights of 1 give the unweighted step bit for bit.
+    #[test]
+    fn weighted_actor_loss_matches_finite_differences() {
+        let arch = small(Variant::Full);
+        let cfg = DdpgConfig { lambda1: 0.05, lambda2: 0.3, target_noise: 0.0, ..Default::default() };
+        let mut d = Ddpg::<f64>::new(arch.clone(), cfg, 3);
+        sharpen(&mut d);
+        d.learn_normalizer = false;
+        let mut b = batch(&arch, 9, 4);
+        d.load_batch(&b);
+        d.critic_step_grads();
+        let plain = d.clone();
+        b.actor_weight = (0..9).map(|k| 0.2 + 0.2 * k as f32).collect();
+        d.load_batch(&b);
+        d.critic_step_grads();
+        // Independent of actor_step_grads: the weighted loss from forward passes alone.
+        let exact = |dd: &mut Ddpg<f64>| -> f64 {
+            let z = dd.z.clone();
+            let n = z.ncols() as f64;
+            let w = dd.actor_weight.clone();
+            let a = dd.actor.forward(&z).clone();
+            let q = dd.critic.forward(&z, &a).clone();
+            let ad = a.nrows();
+            let smooth: f64 = a.iter().zip(dd.aprev.iter()).enumerate().map(|(i, (x, p))| w[i / ad] * (x - p).powi(2)).sum();
+            -q.iter().zip(&w).map(|(q, w)| w * q).sum::<f64>() / n + dd.cfg.lambda2 * smooth / n
+        };
+        let (loss, _) = d.actor_step_grads();
+        assert!((loss - exact(&mut d.clone())).abs() < 1e-9, "the reported loss is the weighted one");
+        let err = check_group(&d, "actor", &exact);
+        assert!(err < 1e-5, "weighted actor loss gradient error {err}");
+        let mut none = plain.clone();
+        none.actor_step_grads();
+        assert_ne!(grads(&d, "actor"), grads(&none, "actor"), "the weights change the gradient");
+        let mut ones = plain.clone();
+        ones.actor_weight = vec![1.0; 9];
+        assert_eq!(ones.actor_step_grads(), none.clone().actor_step_grads());
+        assert_eq!(grads(&ones, "actor"), grads(&none, "actor"));
+        // The actor's share of the encoder's gradient, weighted the same way.
+        let mut enc = d.clone();
+        enc.cfg.actor_trains_encoder = true;
+        let latent = enc.actor_loss_latent_grad();
+        let num = numeric(&enc.z.clone(), 1e-6, |x| {
+            let mut dd = enc.clone();
+            dd.z.copy_from(x);
+            exact(&mut dd)
+        });
+        let err = crate::gradcheck::max_rel_err(&latent, &num);
+        assert!(err < 1e-5, "weighted actor loss latent gradient error {err}");
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 17] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "default", "tiny"];
+const PRESETS: [&str; 18] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -187,13 +187,34 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "critic" => vec![full(), departure("critic-norm", "a LayerNorm before each hidden ReLU of both critics (ddpg.critic_norm, off by default)", |c| c.ddpg.critic_norm = true), dwa()],
         // Replay that draws the transitions the critic gets most wrong more often (the
         // rare collisions among them), weighed back by importance weights.
-        "prioritized" => vec![full(), departure("prioritized", "prioritised replay: drawn in proportion to |TD error|^0.6, importance weights of beta 0.2 (replay.table = prioritized, uniform by default)", |c| c.replay.table = "prioritized".into()), dwa()],
+        "prioritized" => vec![full(), prioritized(), dwa()],
+        // Against prioritised replay's jitter: the actor's loss weighed back to the
+        // uniform distribution, so that only the critic trains mostly on large TD errors
+        // (Saglam et al., 2022); or twice the smoothness term of eq. 13.
+        "prioritized-variants" => vec![
+            full(),
+            prioritized(),
+            departure("prioritized-actor", "prioritised replay, the actor's loss weighed by importance weights of beta 1, mean 1 (ddpg.actor_importance_exponent = 1, 0 by default)", |c| {
+                c.replay.table = "prioritized".into();
+                c.ddpg.actor_importance_exponent = 1.0;
+            }),
+            departure("prioritized-smooth", "prioritised replay and twice the smoothness weight (ddpg.lambda2 = 0.1, 0.05 by default)", |c| {
+                c.replay.table = "prioritized".into();
+                c.ddpg.lambda2 = 0.1;
+            }),
+            dwa(),
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
         other => anyhow::bail!("unknown preset `{other}` ({})", PRESETS.join(", ")),
     })
+}
+
+/// Prioritised replay with the defaults of its other settings.
+fn prioritized() -> Row {
+    departure("prioritized", "prioritised replay: drawn in proportion to |TD error|^0.6, importance weights of beta 0.2 (replay.table = prioritized, uniform by default)", |c| c.replay.table = "prioritized".into())
 }
 
 /// A row of navrl's departures (table "d"), where the paper gives no figure.
