@@ -276,8 +276,12 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
     let stats_pub = session.declare_publisher(keys.stats("learner", &id)).congestion_control(CongestionControl::Drop).await.map_err(z)?;
     let replay_stats = session.declare_subscriber(keys.stats("replay", &cfg.replay_id)).with(RingChannel::new(4)).await.map_err(z)?;
     let worker_stats = session.declare_subscriber(keys.stats("worker", "*")).with(RingChannel::new(64)).await.map_err(z)?;
-    // Priorities are advice: one dropped under congestion only leaves an item's old one.
-    let priorities_pub = session.declare_publisher(keys.priorities()).congestion_control(CongestionControl::Drop).await.map_err(z)?;
+    // Only a prioritised table takes priorities back. They are advice: one dropped
+    // under congestion only leaves an item's old one.
+    let priorities_pub = match cfg.prioritized {
+        true => Some(session.declare_publisher(keys.priorities()).congestion_control(CongestionControl::Drop).await.map_err(z)?),
+        false => None,
+    };
     let _token = session.liveliness().declare_token(keys.alive("learner", &id)).await.map_err(z)?;
 
     let signer = io.signer.clone();
@@ -354,7 +358,8 @@ pub async fn run(session: zenoh::Session, cfg: LearnerConfig, mut core: LearnerC
                 }
             }
             Some(u) = priorities_rx.recv() => {
-                if let Err(e) = priorities_pub.put(encode(&u)).await {
+                let Some(p) = &priorities_pub else { continue };
+                if let Err(e) = p.put(encode(&u)).await {
                     tracing::debug!("learner: priorities publish failed: {e}");
                 }
             }

@@ -193,12 +193,15 @@ struct Sampled {
 /// prioritised table each reply's keys go back as a priority update.
 async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBench, table: navrl_proto::TableKind) -> Result<Sampled> {
     use navrl_proto::{decode_unvalidated, encode, F32s, PriorityUpdate, SampleBatch, SampleRequest, TableKind};
-    let priorities = client.declare_publisher(keys.priorities()).congestion_control(zenoh::qos::CongestionControl::Drop).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+    let prioritized = table == TableKind::Prioritized;
+    let priorities = match prioritized {
+        true => Some(client.declare_publisher(keys.priorities()).congestion_control(zenoh::qos::CongestionControl::Drop).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?),
+        false => None,
+    };
     let mut lat = vec![];
     let mut set = tokio::task::JoinSet::new();
     let t1 = Instant::now();
     let req = encode(&SampleRequest { batch: b.batch, table, seed: None, wait_for_inserted: 0 });
-    let prioritized = table == TableKind::Prioritized;
     let mut served = 0u64;
     let mut bytes = 0usize;
     loop {
@@ -220,9 +223,9 @@ async fn sample(client: &zenoh::Session, keys: &navrl_proto::Keys, b: &ReplayBen
                 served += 1;
                 bytes = len;
                 lat.push(d.as_secs_f64() * 1e3);
-                if !key.is_empty() {
+                if let (Some(p), false) = (&priorities, key.is_empty()) {
                     let priority = F32s(key.iter().map(|k| (k % 7) as f32 * 0.5).collect());
-                    priorities.put(encode(&PriorityUpdate { key, priority })).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+                    p.put(encode(&PriorityUpdate { key, priority })).await.map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
                 }
             }
             Some(_) => {}
