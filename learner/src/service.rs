@@ -646,9 +646,10 @@ fn update_loop(
                 (true, Some((succ, ret))) => format!(",{succ:.4},{ret:.3}"),
                 (true, None) => ",,".into(),
             };
-            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}{train}\n", core.updates, env_steps.load(Ordering::Relaxed), t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
-            std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
+            // Read once: train.csv's row and TensorBoard's scalars share one step.
             let steps = env_steps.load(Ordering::Relaxed);
+            let line = format!("{},{},{:.1},{:.1},{:.5},{:.5},{:.4},{:.3}{train}\n", core.updates, steps, t0.elapsed().as_secs_f64(), ups, acc.0 / n, acc.1 / n, acc.2 / n, staleness);
+            std::fs::OpenOptions::new().append(true).open(&train_csv).and_then(|mut f| f.write_all(line.as_bytes())).with_context(|| format!("appending {}", train_csv.display()))?;
             let steps_per_s = steps.saturating_sub(tb_window.1) as f64 / tb_window.0.elapsed().as_secs_f64().max(1e-9);
             tb_window = (Instant::now(), steps);
             tb.scalars(
