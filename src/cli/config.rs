@@ -121,6 +121,10 @@ impl NavrlConfig {
         if !self.arch.variant.is_ppo() && self.replay.table == "fifo" {
             return Err(format!("variant `{}` needs `replay.table = \"uniform\"` or `\"prioritized\"`", self.arch.variant.name()));
         }
+        // Its weights come from the table's draw probabilities: a uniform table has none.
+        if self.ddpg.actor_importance_exponent > 0.0 && self.replay.table != "prioritized" {
+            return Err(format!("`ddpg.actor_importance_exponent` ({}) needs `replay.table = \"prioritized\"`: a `{}` table has no draw probabilities to weigh by", self.ddpg.actor_importance_exponent, self.replay.table));
+        }
         if self.worker.publish_every == 0 {
             return Err("`worker.publish_every` must be at least 1".into());
         }
@@ -193,6 +197,7 @@ mod tests {
             ("[replay]\ntable = \"stack\"\n", "replay.table"),
             ("[replay]\ntable = \"prioritized\"\npriority_exponent = 2.0\n", "replay.priority_exponent"),
             ("[run]\nlockstep = true\n[replay]\ntable = \"prioritized\"\n", "replay.table"),
+            ("[ddpg]\nactor_importance_exponent = 1.0\n", "ddpg.actor_importance_exponent"),
             ("[ddpg]\nlearning_rate = 1\n", "learning_rate"),
             ("[net]\nconnect = [\"smoke/signal\"]\n", "smoke/signal"),
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),

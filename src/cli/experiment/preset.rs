@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 18] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "default", "tiny"];
+const PRESETS: [&str; 19] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -131,7 +131,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
                 c.arch.obs.goal = GoalInput::ScanCarrot;
                 c.rollout.warmup_steps = 20_000;
             }),
-            departure("collision-40", "twice the collision penalty (env.reward.collision = -40)", |c| c.env.reward.collision = -40.0),
+            collision_40(),
             departure("clearance-wide", "the clearance penalty from 0.8 m instead of 0.4 m, weight 0.5 instead of 0.3 (env.reward.clearance_margin, clearance)", |c| {
                 c.env.reward.clearance_margin = 0.8;
                 c.env.reward.clearance = 0.5;
@@ -204,6 +204,16 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             }),
             dwa(),
         ],
+        // Against the collisions on the uniform table, whose jitter is already below DWA's:
+        // the doubled penalty again (the safety preset tried it on a default without
+        // 3-step returns, whose penalty reached one step back per update), and twice the
+        // environments per worker, so that a batch holds more independent episodes.
+        "collisions" => vec![
+            full(),
+            collision_40(),
+            departure("envs-32", "twice the environments per worker: 32 (rollout.envs, 16 by default)", |c| c.rollout.envs = 32),
+            dwa(),
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
@@ -220,6 +230,11 @@ fn prioritized() -> Row {
 /// A row of navrl's departures (table "d"), where the paper gives no figure.
 fn departure(name: &'static str, what: &'static str, apply: fn(&mut NavrlConfig)) -> Row {
     Row { name, what, apply: Some(apply), paper: Paper::default(), table: "d" }
+}
+
+/// Twice the collision penalty: in the safety preset, and again in collisions.
+fn collision_40() -> Row {
+    departure("collision-40", "twice the collision penalty (env.reward.collision = -40)", |c| c.env.reward.collision = -40.0)
 }
 
 /// A ten times longer warm-up: the safety preset's one promising row.
