@@ -370,16 +370,13 @@ impl<T: Real> Ddpg<T> {
         let l2 = self.lambda2();
         let a = self.actor.forward(&self.z).clone();
         self.critic.forward(&self.z, &a);
-        let w = |k: usize| self.actor_weight.get(k).copied().unwrap_or(T::one());
-        let dq = DMatrix::from_fn(1, n, |_, k| -w(k) / nf);
+        let mut dq = DMatrix::zeros(1, n);
+        fill_q_grad(dq.as_mut_slice(), &self.actor_weight, nf);
         let g = self.critic.input_grads(&dq);
         let latent = self.z.nrows();
         let mut dz = g.rows(0, latent).into_owned();
         let mut da = g.rows(latent, a.nrows()).into_owned();
-        let ad = da.nrows();
-        for (i, ((d, a), p)) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()).enumerate() {
-            *d += T::f(2.0) * l2 * w(i / ad) * (*a - *p) / nf;
-        }
+        add_smooth_grad(&mut da, &a, &self.aprev, &self.actor_weight, l2, nf);
         dz += self.actor.input_grad(&da);
         dz
     }
@@ -394,24 +391,13 @@ impl<T: Real> Ddpg<T> {
         let l2 = self.lambda2();
         let a = self.actor.forward(&self.z).clone();
         let q = self.critic.forward(&self.z, &a);
-        // A weight of 1 multiplies exactly: unweighted batches keep their bits.
-        let w = |k: usize| self.actor_weight.get(k).copied().unwrap_or(T::one());
-        let qmean = q.as_slice().iter().enumerate().map(|(k, q)| w(k) * *q).sum::<T>() / nf;
+        let qmean = q.as_slice().iter().enumerate().map(|(k, q)| weight(&self.actor_weight, k) * *q).sum::<T>() / nf;
         ensure(&mut self.dq, 1, n);
-        for (k, d) in self.dq.as_mut_slice().iter_mut().enumerate() {
-            *d = -w(k) / nf;
-        }
+        fill_q_grad(self.dq.as_mut_slice(), &self.actor_weight, nf);
         let dqda = self.critic.action_grad(&self.dq);
         ensure(&mut self.da, dqda.nrows(), n);
         self.da.copy_from(dqda);
-        let ad = self.da.nrows();
-        let (mut smooth, mut smooth_w) = (T::zero(), T::zero());
-        for (i, ((d, a), p)) in self.da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(self.aprev.as_slice().iter()).enumerate() {
-            let diff = *a - *p;
-            smooth += diff * diff;
-            smooth_w += w(i / ad) * diff * diff;
-            *d += T::f(2.0) * l2 * w(i / ad) * diff / nf;
-        }
+        let (smooth, smooth_w) = add_smooth_grad(&mut self.da, &a, &self.aprev, &self.actor_weight, l2, nf);
         self.actor.backward(&self.da);
         // The loss as weighted; the smoothness reported as measured, unweighted.
         (-qmean + l2 * (smooth_w / nf), smooth / nf)
@@ -501,6 +487,33 @@ impl<T: Real> Ddpg<T> {
         }
         g
     }
+}
+
+/// Transition k's importance weight in the actor's loss; an empty list weighs 1 each.
+/// A weight of 1 multiplies exactly, so unweighted batches keep their bits.
+fn weight<T: Real>(w: &[T], k: usize) -> T {
+    w.get(k).copied().unwrap_or(T::one())
+}
+
+/// d/dQ_k of the actor's -mean_k w_k Q_k, into a row of n.
+fn fill_q_grad<T: Real>(dq: &mut [T], w: &[T], nf: T) {
+    for (k, d) in dq.iter_mut().enumerate() {
+        *d = -weight(w, k) / nf;
+    }
+}
+
+/// Adds d/da of lambda2 mean_k w_k ||a_k - p_k||^2 to `da` (one column per
+/// transition) and returns the sums of ||a_k - p_k||^2, unweighted and weighted.
+fn add_smooth_grad<T: Real>(da: &mut DMatrix<T>, a: &DMatrix<T>, prev: &DMatrix<T>, w: &[T], l2: T, nf: T) -> (T, T) {
+    let ad = da.nrows();
+    let (mut smooth, mut smooth_w) = (T::zero(), T::zero());
+    for (i, ((d, a), p)) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(prev.as_slice().iter()).enumerate() {
+        let diff = *a - *p;
+        smooth += diff * diff;
+        smooth_w += weight(w, i / ad) * diff * diff;
+        *d += T::f(2.0) * l2 * weight(w, i / ad) * diff / nf;
+    }
+    (smooth, smooth_w)
 }
 
 #[cfg(test)]
