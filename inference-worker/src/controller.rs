@@ -107,17 +107,17 @@ pub struct Controller {
 
 impl Controller {
     pub fn new(cfg: RobotConfig) -> Self {
-        Controller { cfg, policy: None, stack: FrameStack::new(1), s: vec![], z: vec![], prev_action: [0.0; 2] }
+        Controller { cfg, policy: None, stack: FrameStack::new(1, 1), s: vec![], z: vec![], prev_action: [0.0; 2] }
     }
 
     /// Installs a policy (version order is the installer's business); resets the
     /// history. Returns the previous policy, so the caller can drop it elsewhere.
     pub fn set_policy(&mut self, p: Policy) -> Option<Policy> {
-        let sd = p.arch.obs.state_dim();
-        if self.s.len() != sd {
+        let (sd, zd) = (p.arch.obs.state_dim(), p.arch.zdim());
+        if self.s.len() != sd || self.z.len() != zd {
             self.s = vec![0.0; sd];
-            self.z = vec![0.0; 2 * sd];
-            self.stack = FrameStack::new(sd);
+            self.z = vec![0.0; zd];
+            self.stack = FrameStack::new(sd, p.arch.obs.frames);
         }
         self.stack.reset();
         self.prev_action = [0.0; 2];
@@ -252,6 +252,29 @@ pub(crate) mod tests {
         assert!(c.decide(&obs(&behind)).is_ok());
         c.set_policy(overflowing_policy(4));
         assert_eq!(c.decide(&obs(&scan(3.0))), Err(Stop::NonFiniteOutput));
+    }
+
+    #[test]
+    fn stacks_as_deep_as_the_weights_it_runs() {
+        let mut c = Controller::new(RobotConfig::default());
+        c.set_policy(policy(1));
+        let s = scan(3.0);
+        assert!(c.decide(&obs(&s)).is_ok());
+        // Same state size, twice the stack: the history must be rebuilt, not reused.
+        let arch = Arch { hidden: 16, latent: 8, obs: navrl_policy::obs::ObsConfig { frames: 4, ..Default::default() }, ..Arch::default() };
+        let bundle = Ddpg::<f32>::new(arch.clone(), navrl_policy::DdpgConfig { deploy_target: false, ..Default::default() }, 2).export_policy(2);
+        c.set_policy(Policy::from_bundle(&bundle, Some(&arch)).unwrap());
+        let (v, w) = c.decide(&obs(&s)).unwrap();
+        // By hand: the episode's first state, stacked with itself four times.
+        let o = obs(&s);
+        let view = ScanView { angle_min: s.angle_min, angle_increment: s.angle_increment, range_min: s.range_min, range_max: s.range_max, ranges: &s.ranges };
+        let mut st = vec![0.0; arch.obs.state_dim()];
+        raw_state(&arch.obs, &ObsInput { pose: o.pose, velocity: o.velocity, goal: o.goal, target: o.target, scan: view, prev_action: [0.0; 2] }, &mut st);
+        let z: Vec<f32> = st.iter().copied().cycle().take(arch.zdim()).collect();
+        let a = Policy::from_bundle(&bundle, Some(&arch)).unwrap().decide(&z, [0.0; 2]);
+        let k = &c.cfg;
+        assert_eq!(v, (o.velocity[0] + a[0].clamp(-1.0, 1.0) * k.a_max * k.control_period).clamp(k.v_min, k.v_max));
+        assert_eq!(w, (o.velocity[1] + a[1].clamp(-1.0, 1.0) * k.alpha_max * k.control_period).clamp(-k.w_max, k.w_max));
     }
 
     #[test]

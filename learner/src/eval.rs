@@ -19,7 +19,7 @@ pub struct PolicyController {
 impl PolicyController {
     pub fn new(policy: Policy) -> Self {
         let sd = policy.arch.obs.state_dim();
-        PolicyController { stack: FrameStack::new(sd), s: vec![0.0; sd], z: vec![0.0; 2 * sd], policy }
+        PolicyController { stack: FrameStack::new(sd, policy.arch.obs.frames), s: vec![0.0; sd], z: vec![0.0; policy.arch.zdim()], policy }
     }
 }
 

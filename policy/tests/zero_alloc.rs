@@ -49,8 +49,8 @@ fn batch_one_decision_does_not_allocate() {
         let mut policy = Policy::from_bundle(&d.export_policy(1), Some(&arch)).unwrap();
         let ranges: Vec<f32> = (0..180).map(|i| 0.5 + (i % 11) as f32 * 0.4).collect();
         let sd = arch.obs.state_dim();
-        let (mut s, mut z) = (vec![0.0f32; sd], vec![0.0f32; 2 * sd]);
-        let mut stack = FrameStack::new(sd);
+        let (mut s, mut z) = (vec![0.0f32; sd], vec![0.0f32; arch.zdim()]);
+        let mut stack = FrameStack::new(sd, arch.obs.frames);
         let mut prev = [0.0f32; 2];
         let mut step = |k: usize, prev: &mut [f32; 2]| {
             let scan = ScanView { angle_min: -3.14159, angle_increment: 0.0349, range_min: 0.0, range_max: 6.0, ranges: &ranges };

@@ -216,7 +216,7 @@ impl Rollout {
             ad,
             worker: worker.to_string(),
             epoch,
-            stacks: (0..m).map(|_| FrameStack::new(sd)).collect(),
+            stacks: (0..m).map(|_| FrameStack::new(sd, arch.obs.frames)).collect(),
             noise: vec![NoiseState::default(); m],
             obs: vec![0.0; m * zd],
             prev: vec![0.0; m * ad],
@@ -407,7 +407,8 @@ impl Rollout {
     pub fn restore(&mut self, cut: RolloutCut) -> Result<(), String> {
         let m = self.envs.len();
         let sizes = [(cut.stacks.len(), m), (cut.noise.len(), m), (cut.obs.len(), m * self.zd), (cut.prev.len(), m * self.ad), (cut.step_in_episode.len(), m), (if cut.open.is_empty() { m } else { cut.open.len() }, m)];
-        if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) {
+        let history = self.stacks.first().map_or(0, |s| s.history_len());
+        if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) || cut.stacks.iter().any(|s| s.history_len() != history) {
             return Err(format!("the cut of worker `{}` ({} environments) does not fit worker `{}` with {m}", cut.worker, cut.envs.len(), self.worker));
         }
         let (zd, ad, n) = (self.zd, self.ad, usize::from(self.cfg.returns.n_step));

@@ -97,6 +97,9 @@ impl NavrlConfig {
         if self.arch.latent == 0 || self.arch.hidden == 0 {
             return Err("`arch.latent` and `arch.hidden` must be at least 1".into());
         }
+        if !(1..=16).contains(&self.arch.obs.frames) {
+            return Err(format!("`arch.obs.frames` must be in 1..=16, got {}", self.arch.obs.frames));
+        }
         self.ddpg.validate()?;
         pos("ppo.lr", self.ppo.lr)?;
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
@@ -203,6 +206,7 @@ mod tests {
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
             ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
+            ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

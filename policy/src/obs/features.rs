@@ -35,7 +35,19 @@ pub struct ObsConfig {
     pub sectors: usize,
     /// Which point the goal features describe.
     pub goal: GoalInput,
+    /// How many raw states z_t stacks, newest first: 2 is eq. 3's [s_t, s_{t-1}], 1 no
+    /// history, more a longer one (docs/training.md measures 1 and 3). Left out of a
+    /// file at 2, so weights and configs written before the key read and compare the same.
+    #[serde(skip_serializing_if = "is_paper_frames")]
+    pub frames: usize,
 }
+
+fn is_paper_frames(f: &usize) -> bool {
+    *f == PAPER_FRAMES
+}
+
+/// Eq. 3 stacks two steps.
+pub const PAPER_FRAMES: usize = 2;
 
 /// The goal of features 2-6.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,7 +74,7 @@ impl GoalInput {
 
 impl Default for ObsConfig {
     fn default() -> Self {
-        ObsConfig { sectors: 21, goal: GoalInput::Carrot }
+        ObsConfig { sectors: 21, goal: GoalInput::Carrot, frames: PAPER_FRAMES }
     }
 }
 
@@ -71,9 +83,9 @@ impl ObsConfig {
     pub fn state_dim(&self) -> usize {
         BASE_FEATURES + self.sectors
     }
-    /// Size of z_t = [s_t, s_{t-1}].
+    /// Size of z_t = [s_t, s_{t-1}, ...] (`frames` states).
     pub fn stacked_dim(&self) -> usize {
-        2 * self.state_dim()
+        self.frames * self.state_dim()
     }
 }
 
@@ -196,6 +208,17 @@ mod tests {
     fn scan(ranges: &[f32]) -> ScanView<'_> {
         let n = ranges.len();
         ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.1, range_max: 6.0, ranges }
+    }
+
+    #[test]
+    fn frames_are_written_only_off_the_paper() {
+        let paper = serde_json::to_string(&ObsConfig::default()).unwrap();
+        assert!(!paper.contains("frames"), "{paper}");
+        assert_eq!(serde_json::from_str::<ObsConfig>(&paper).unwrap().frames, PAPER_FRAMES);
+        let deep = ObsConfig { frames: 4, ..Default::default() };
+        let text = serde_json::to_string(&deep).unwrap();
+        assert_eq!(serde_json::from_str::<ObsConfig>(&text).unwrap(), deep);
+        assert_eq!(deep.stacked_dim(), 4 * deep.state_dim());
     }
 
     #[test]

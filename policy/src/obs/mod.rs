@@ -1,9 +1,10 @@
 //! The observation pipeline the simulator and the robot share:
-//! sensors -> raw state s_t (eq. 1, Table 2) -> stacked raw [s_t, s_{t-1}] (eq. 3)
+//! sensors -> raw state s_t (eq. 1, Table 2) -> stacked raw [s_t, s_{t-1}] (eq. 3; `frames`
+//! deepens it)
 //! -> normalised z_t (eq. 2, with the model's statistics).
 //!
 //! - `features`: the raw state and its exact feature definitions.
-//! - `stack`: two-step stacking and what happens at the first step.
+//! - `stack`: stacking (two steps, or `frames`) and what happens at the first step.
 //! - `normalizer`: running mean and variance, frozen at evaluation.
 
 pub mod features;

@@ -59,8 +59,8 @@ pub fn time_decisions(policy: &mut navrl_policy::Policy, n: usize) -> (Vec<f64>,
     let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
     let sd = arch.obs.state_dim();
     let mut s = vec![0.0f32; sd];
-    let mut z = vec![0.0f32; 2 * sd];
-    let mut stack = FrameStack::new(sd);
+    let mut z = vec![0.0f32; arch.zdim()];
+    let mut stack = FrameStack::new(sd, arch.obs.frames);
     let mut lat = Vec::with_capacity(n);
     let mut full = Vec::with_capacity(n);
     let mut prev = [0.0f32; 2];

@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 19] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "default", "tiny"];
+const PRESETS: [&str; 20] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -212,6 +212,15 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             collision_40(),
             departure("envs-32", "twice the environments per worker: 32 (rollout.envs, 16 by default)", |c| c.rollout.envs = 32),
+            dwa(),
+        ],
+        // Most collisions are with units, whose motion z_t carries only as the difference
+        // of two states 0.1 s apart: a third state gives a longer span and an
+        // acceleration; a single state shows what the history is worth at all.
+        "frames" => vec![
+            full(),
+            departure("frames-3", "three stacked states, z_t = [s_t, s_{t-1}, s_{t-2}] (arch.obs.frames = 3; 2 by default, eq. 3)", |c| c.arch.obs.frames = 3),
+            departure("frames-1", "no history, z_t = s_t (arch.obs.frames = 1; 2 by default, eq. 3)", |c| c.arch.obs.frames = 1),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
