@@ -77,8 +77,8 @@ impl Arch {
         if self.latent == 0 || self.latent > 4096 || self.hidden == 0 || self.hidden > 16384 || self.obs.sectors > 4096 {
             return Err(format!("sizes latent {} hidden {} sectors {} are outside 1..=4096, 1..=16384, 0..=4096", self.latent, self.hidden, self.obs.sectors));
         }
-        if !(1..=16).contains(&self.obs.frames) {
-            return Err(format!("obs.frames {} is outside 1..=16", self.obs.frames));
+        if !crate::obs::features::FRAMES.contains(&self.obs.frames) {
+            return Err(format!("obs.frames {} is outside {:?}", self.obs.frames, crate::obs::features::FRAMES));
         }
         if !(self.alpha.is_finite() && self.beta.is_finite() && self.beta >= 0.0) {
             return Err(format!("alpha {} and beta {} must be finite, beta >= 0", self.alpha, self.beta));

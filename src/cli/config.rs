@@ -97,8 +97,8 @@ impl NavrlConfig {
         if self.arch.latent == 0 || self.arch.hidden == 0 {
             return Err("`arch.latent` and `arch.hidden` must be at least 1".into());
         }
-        if !(1..=16).contains(&self.arch.obs.frames) {
-            return Err(format!("`arch.obs.frames` must be in 1..=16, got {}", self.arch.obs.frames));
+        if !navrl_policy::obs::features::FRAMES.contains(&self.arch.obs.frames) {
+            return Err(format!("`arch.obs.frames` must be in {:?}, got {}", navrl_policy::obs::features::FRAMES, self.arch.obs.frames));
         }
         self.ddpg.validate()?;
         pos("ppo.lr", self.ppo.lr)?;

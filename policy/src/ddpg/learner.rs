@@ -508,10 +508,10 @@ fn add_smooth_grad<T: Real>(da: &mut DMatrix<T>, a: &DMatrix<T>, prev: &DMatrix<
     let ad = da.nrows();
     let (mut smooth, mut smooth_w) = (T::zero(), T::zero());
     for (i, ((d, a), p)) in da.as_mut_slice().iter_mut().zip(a.as_slice().iter()).zip(prev.as_slice().iter()).enumerate() {
-        let diff = *a - *p;
+        let (diff, wk) = (*a - *p, weight(w, i / ad));
         smooth += diff * diff;
-        smooth_w += weight(w, i / ad) * diff * diff;
-        *d += T::f(2.0) * l2 * weight(w, i / ad) * diff / nf;
+        smooth_w += wk * diff * diff;
+        *d += T::f(2.0) * l2 * wk * diff / nf;
     }
     (smooth, smooth_w)
 }

@@ -49,6 +49,9 @@ fn is_paper_frames(f: &usize) -> bool {
 /// Eq. 3 stacks two steps.
 pub const PAPER_FRAMES: usize = 2;
 
+/// The stack depths a config or a weights file may give.
+pub const FRAMES: std::ops::RangeInclusive<usize> = 1..=16;
+
 /// The goal of features 2-6.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
