@@ -1,0 +1,20 @@
+#!/usr/bin/env python3
+"""Success per world of `navrl eval --world ... --seeds N > FILE` (its last JSON line),
+as the mean and standard deviation over a row's seeds, with DWA's beside it.
+
+    python3 scripts/suite_means.py docs/results-frames/suite.json frames-1 [--seeds 1,3,4]
+"""
+import argparse, json, statistics
+
+ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+ap.add_argument("file")
+ap.add_argument("row")
+ap.add_argument("--seeds", default="1,2,3,4")
+args = ap.parse_args()
+
+last = [l for l in open(args.file) if l.startswith("{")][-1]
+for world, sets in json.loads(last)["sets"].items():
+    v = [100 * sets[f"{args.row}-s{s}/best_policy"]["success_rate"] for s in args.seeds.split(",")]
+    sd = statistics.stdev(v) if len(v) > 1 else 0.0
+    dwa = 100 * sets["dwa"]["success_rate"] if "dwa" in sets else float("nan")
+    print(f"{world}: {args.row} {statistics.mean(v):.1f} ± {sd:.1f} ({', '.join(f'{x:.0f}' for x in v)}), dwa {dwa:.1f}")
