@@ -11,7 +11,7 @@ ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("dir", help="an experiment's --out directory")
 ap.add_argument("--after", type=float, default=3e6, help="environment steps the plateau starts after")
 ap.add_argument("--runs-dir", default="runs", help="where the runs are, under dir")
-ap.add_argument("--exclude", nargs="*", default=[], help="runs left out of the row means, e.g. frames-1-s2")
+ap.add_argument("--exclude", nargs="+", action="extend", default=[], help="runs left out of the row means, e.g. frames-1-s2 (repeatable)")
 args = ap.parse_args()
 
 keys = ["success_rate", "collision_rate", "unit_collision_rate", "jitter"]

@@ -3,17 +3,24 @@
 as the mean and standard deviation over a row's seeds, with DWA's beside it.
 
     python3 scripts/suite_means.py docs/results-frames/suite.json frames-1 [--seeds 1,3,4]
+
+Several files (runs evaluated in separate calls, on the same worlds and episodes) are
+read together: a seed's figure is taken from the file that has it, DWA's from the last.
 """
 import argparse, json, statistics
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-ap.add_argument("file")
+ap.add_argument("files", nargs="+", metavar="FILE")
 ap.add_argument("row")
 ap.add_argument("--seeds", default="1,2,3,4")
 args = ap.parse_args()
 
-last = [l for l in open(args.file) if l.startswith("{")][-1]
-for world, sets in json.loads(last)["sets"].items():
+worlds = {}
+for f in args.files:
+    last = [l for l in open(f) if l.startswith("{")][-1]
+    for world, sets in json.loads(last)["sets"].items():
+        worlds.setdefault(world, {}).update(sets)
+for world, sets in worlds.items():
     v = [100 * sets[f"{args.row}-s{s}/best_policy"]["success_rate"] for s in args.seeds.split(",")]
     sd = statistics.stdev(v) if len(v) > 1 else 0.0
     dwa = 100 * sets["dwa"]["success_rate"] if "dwa" in sets else float("nan")

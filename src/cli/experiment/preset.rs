@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 20] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "default", "tiny"];
+const PRESETS: [&str; 21] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -220,9 +220,12 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "frames" => vec![
             full(),
             departure("frames-3", "three stacked states, z_t = [s_t, s_{t-1}, s_{t-2}] (arch.obs.frames = 3; 2 by default, eq. 3)", |c| c.arch.obs.frames = 3),
-            departure("frames-1", "no history, z_t = s_t (arch.obs.frames = 1; 2 by default, eq. 3)", |c| c.arch.obs.frames = 1),
+            frames_1(),
             dwa(),
         ],
+        // frames' two rows at 8 seeds: whether a single state's lower collisions hold, and
+        // how often its runs stand still, against eq. 3's two states on the same seeds.
+        "history" => vec![full(), frames_1(), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
@@ -244,6 +247,11 @@ fn departure(name: &'static str, what: &'static str, apply: fn(&mut NavrlConfig)
 /// Twice the collision penalty: in the safety preset, and again in collisions.
 fn collision_40() -> Row {
     departure("collision-40", "twice the collision penalty (env.reward.collision = -40)", |c| c.env.reward.collision = -40.0)
+}
+
+/// No history: in the frames preset, and again over more seeds in history.
+fn frames_1() -> Row {
+    departure("frames-1", "no history, z_t = s_t (arch.obs.frames = 1; 2 by default, eq. 3)", |c| c.arch.obs.frames = 1)
 }
 
 /// A ten times longer warm-up: the safety preset's one promising row.
