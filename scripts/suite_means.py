@@ -5,7 +5,8 @@ as the mean and standard deviation over a row's seeds, with DWA's beside it.
     python3 scripts/suite_means.py docs/results-frames/suite.json frames-1 [--seeds 1,3,4]
 
 Several files (runs evaluated in separate calls, on the same worlds and episodes) are
-read together: a seed's figure is taken from the file that has it, DWA's from the last.
+read together: a seed's figure is taken from the file that has it (the last such file),
+and so is DWA's.
 """
 import argparse, json, statistics
 

@@ -223,8 +223,8 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             frames_1(),
             dwa(),
         ],
-        // frames' two rows at 8 seeds: whether a single state's lower collisions hold, and
-        // how often its runs stand still, against eq. 3's two states on the same seeds.
+        // full and frames-1 again, for 8 seeds: whether a single state's lower collisions
+        // hold, and how often its runs stand still, against eq. 3's two states.
         "history" => vec![full(), frames_1(), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
