@@ -407,9 +407,12 @@ impl Rollout {
     pub fn restore(&mut self, cut: RolloutCut) -> Result<(), String> {
         let m = self.envs.len();
         let sizes = [(cut.stacks.len(), m), (cut.noise.len(), m), (cut.obs.len(), m * self.zd), (cut.prev.len(), m * self.ad), (cut.step_in_episode.len(), m), (if cut.open.is_empty() { m } else { cut.open.len() }, m)];
-        let history = self.stacks.first().map_or(0, |s| s.history_len());
-        if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) || cut.stacks.iter().any(|s| s.history_len() != history) {
+        if cut.worker != self.worker || sizes.iter().any(|(a, b)| a != b) {
             return Err(format!("the cut of worker `{}` ({} environments) does not fit worker `{}` with {m}", cut.worker, cut.envs.len(), self.worker));
+        }
+        let history = self.stacks.first().map_or(0, |s| s.history_len());
+        if let Some((i, s)) = cut.stacks.iter().enumerate().find(|(_, s)| s.history_len() != history) {
+            return Err(format!("the cut's stack of environment {i} holds {} history values, this worker's {history} (another arch.obs.frames)", s.history_len()));
         }
         let (zd, ad, n) = (self.zd, self.ad, usize::from(self.cfg.returns.n_step));
         if let Some(i) = cut.open.iter().position(|o| o.len() >= n.max(1) || o.iter().any(|s| s.obs.len() != zd || s.action.len() != ad || s.prev_action.len() != ad)) {
@@ -706,9 +709,14 @@ mod tests {
         let mut c = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w1", 1, 7, 0, 1).unwrap();
         assert!(c.restore(a.cut().unwrap()).is_err(), "another worker's cut");
         // Open n-step returns that a 1-step rollout cannot hold.
-        let mut d = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+        let mut d = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
         let mut cut = a.cut().unwrap();
         cut.open[1].push_back(OpenStep { obs: vec![0.0; arch.zdim()], action: vec![0.0; 2], prev_action: vec![0.0; 2], reward: 0.0, version: 1, step: 0 });
         assert!(d.restore(cut).unwrap_err().contains("open n-step returns of environment 1"));
+        // Stacks of another depth, in a cut whose other sizes fit.
+        let mut e = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
+        let mut cut = a.cut().unwrap();
+        cut.stacks[1] = FrameStack::new(arch.obs.state_dim(), 3);
+        assert!(e.restore(cut).unwrap_err().contains("stack of environment 1"));
     }
 }
