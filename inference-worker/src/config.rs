@@ -1,6 +1,7 @@
 //! What `navrl robot` is configured with: `[robot]` (control, watchdog, limits) of the
 //! config file; `[ros]` (node, topics, the rmw_zenoh session) is `navrl_ros2::RosConfig`.
 
+use navrl_sim::shield::ShieldConfig;
 use serde::{Deserialize, Serialize};
 
 pub use navrl_ros2::RosConfig;
@@ -35,6 +36,13 @@ pub struct RobotConfig {
     pub goal_tolerance: f32,
     /// Body radius (m): the carrot must be visible with this clearance plus 5 cm.
     pub radius: f32,
+    /// Drive the policy behind the safety shield (`navrl_sim::shield`): an action
+    /// from which the robot could not brake to a standstill before its body came
+    /// within `shield_margin` of a return is replaced by the nearest one it could.
+    pub shield: bool,
+    pub shield_margin: f32,
+    /// The speed (m/s) at which the shield assumes a return may come closer.
+    pub shield_unseen_speed: f32,
     /// Largest inputs accepted: beams per scan, poses per plan, transforms per message.
     pub max_beams: usize,
     pub max_plan_poses: usize,
@@ -60,6 +68,9 @@ impl Default for RobotConfig {
             lookahead: 1.5,
             goal_tolerance: 0.3,
             radius: 0.2,
+            shield: true,
+            shield_margin: ShieldConfig::default().margin,
+            shield_unseen_speed: ShieldConfig::default().unseen_speed,
             max_beams: 16_384,
             max_plan_poses: 100_000,
             max_transforms: 1_024,
@@ -100,10 +111,21 @@ impl RobotConfig {
                 return Err(format!("`robot.{k}` must be in 1..=1048576, got {v}"));
             }
         }
+        self.shield_config().validate().map_err(|e| format!("`{}", e.replace("shield.", "robot.shield_").replacen(' ', "` ", 1)))?;
         if self.realtime_priority > 99 {
             return Err(format!("`robot.realtime_priority` must be in 0..=99 (0: off), got {}", self.realtime_priority));
         }
         Ok(())
+    }
+
+    /// The shield's settings.
+    pub fn shield_config(&self) -> ShieldConfig {
+        ShieldConfig { margin: self.shield_margin, unseen_speed: self.shield_unseen_speed, ..ShieldConfig::default() }
+    }
+
+    /// The limits in the simulator's terms, as the shield takes them.
+    pub fn limits(&self) -> navrl_sim::robot::RobotConfig {
+        navrl_sim::robot::RobotConfig { radius: self.radius, v_min: self.v_min, v_max: self.v_max, w_max: self.w_max, a_max: self.a_max, alpha_max: self.alpha_max }
     }
 
     /// The period as a duration.
@@ -126,6 +148,7 @@ mod tests {
             (RobotConfig { max_beams: 0, ..Default::default() }, "max_beams"),
             (RobotConfig { emergency_distance: f32::NAN, ..Default::default() }, "emergency_distance"),
             (RobotConfig { realtime_priority: 100, ..Default::default() }, "realtime_priority"),
+            (RobotConfig { shield_margin: -0.1, ..Default::default() }, "`robot.shield_margin`"),
         ] {
             assert!(c.validate().unwrap_err().contains(key), "{key}");
         }

@@ -283,6 +283,7 @@ impl Driver {
                 let mut c = gate.counters.lock();
                 c.decide_us.push(took.as_secs_f32() * 1e6);
                 c.loop_us.push(arrival.elapsed().as_secs_f32() * 1e6);
+                c.shield_replaced = lp.controller.shield_replaced;
             }
         }
     }

@@ -7,6 +7,8 @@ use crate::config::RobotConfig;
 use crate::inputs::Scan;
 use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
 use navrl_policy::Policy;
+use navrl_sim::plan::sight::Beams;
+use navrl_sim::shield::Shield;
 
 /// Why the robot is commanded to stand still.
 #[derive(Clone, Debug, PartialEq)]
@@ -103,11 +105,15 @@ pub struct Controller {
     s: Vec<f32>,
     z: Vec<f32>,
     prev_action: [f32; 2],
+    shield: Shield,
+    /// Actions the shield replaced, since start.
+    pub shield_replaced: u64,
 }
 
 impl Controller {
     pub fn new(cfg: RobotConfig) -> Self {
-        Controller { cfg, policy: None, stack: FrameStack::new(1, 1), s: vec![], z: vec![], prev_action: [0.0; 2] }
+        let shield = Shield::new(cfg.shield_config());
+        Controller { cfg, policy: None, stack: FrameStack::new(1, 1), s: vec![], z: vec![], prev_action: [0.0; 2], shield, shield_replaced: 0 }
     }
 
     /// Installs a policy (version order is the installer's business); resets the
@@ -157,7 +163,13 @@ impl Controller {
             return Err(Stop::NonFiniteOutput);
         }
         let c = &self.cfg;
-        let a = [a[0].clamp(-1.0, 1.0), a[1].clamp(-1.0, 1.0)];
+        let mut a = [a[0].clamp(-1.0, 1.0), a[1].clamp(-1.0, 1.0)];
+        if c.shield {
+            let beams = Beams { angle_min: sc.angle_min, angle_increment: sc.angle_increment, range_min: sc.range_min, range_max: sc.range_max, ranges: &sc.ranges };
+            let verdict = self.shield.filter(beams, o.velocity[0], o.velocity[1], &c.limits(), c.control_period, a);
+            self.shield_replaced += verdict.replaced as u64;
+            a = verdict.action;
+        }
         let v = (o.velocity[0] + a[0] * c.a_max * c.control_period).clamp(c.v_min, c.v_max);
         let w = (o.velocity[1] + a[1] * c.alpha_max * c.control_period).clamp(-c.w_max, c.w_max);
         if v > 0.0 {
@@ -252,6 +264,25 @@ pub(crate) mod tests {
         assert!(c.decide(&obs(&behind)).is_ok());
         c.set_policy(overflowing_policy(4));
         assert_eq!(c.decide(&obs(&scan(3.0))), Err(Stop::NonFiniteOutput));
+    }
+
+    #[test]
+    fn the_shield_slows_a_policy_that_speeds_at_a_near_ring_and_can_be_turned_off() {
+        // A ring at 0.3 m: outside the emergency distance, inside what 0.375 m/s
+        // needs to brake with 5 cm to spare.
+        let ring = scan(0.3);
+        let mut off = Controller::new(RobotConfig { shield: false, ..Default::default() });
+        off.set_policy(policy(1));
+        let (fast, _) = off.decide(&obs(&ring)).unwrap();
+        assert_eq!(off.shield_replaced, 0);
+        let mut on = Controller::new(RobotConfig::default());
+        on.set_policy(policy(1));
+        let (v, _) = on.decide(&obs(&ring)).unwrap();
+        assert!(v < fast, "shielded {v}, unshielded {fast}");
+        assert_eq!(on.shield_replaced, 1);
+        // With room to brake it lets the policy's action through.
+        let (v, _) = on.decide(&obs(&scan(3.0))).unwrap();
+        assert!(v > 0.3 && on.shield_replaced == 1, "{v}");
     }
 
     #[test]

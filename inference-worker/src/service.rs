@@ -55,6 +55,8 @@ pub struct RobotOptions {
 pub struct RobotSummary {
     pub stats: RobotStats,
     pub weights_installed: u64,
+    /// Decisions whose action the shield replaced (`robot.shield`).
+    pub shield_replaced: u64,
 }
 
 fn z(e: zenoh::Error) -> anyhow::Error {
@@ -139,7 +141,8 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
         let cl = std::thread::Builder::new().name("robot-control".into()).spawn(move || d.run())?;
         [wd, ins, cl]
     };
-    tracing::info!("robot {} up: {:.0} Hz, stale after {} ms, emergency distance {} m", opts.id, 1.0 / cfg.control_period, cfg.stale_ms, cfg.emergency_distance);
+    let shield = if cfg.shield { format!("shield margin {} m", cfg.shield_margin) } else { "no shield".into() };
+    tracing::info!("robot {} up: {:.0} Hz, stale after {} ms, emergency distance {} m, {shield}", opts.id, 1.0 / cfg.control_period, cfg.stale_ms, cfg.emergency_distance);
 
     let mut tick = tokio::time::interval(Duration::from_secs(1));
     tokio::pin!(shutdown);
@@ -166,7 +169,8 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     let _ = stats_pub.put(encode(&Stats::Robot(stats.clone()))).await;
     drop(keep);
     let installed = installer.installed.load(Ordering::Relaxed);
-    Ok(RobotSummary { stats, weights_installed: installed })
+    let shield_replaced = counters.lock().shield_replaced;
+    Ok(RobotSummary { stats, weights_installed: installed, shield_replaced })
 }
 
 fn robot_stats(id: &str, health: &Health, counters: &PiMutex<RobotCounters>, installer: &Installer, shared: &Shared) -> RobotStats {

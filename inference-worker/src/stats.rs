@@ -46,6 +46,8 @@ pub struct RobotCounters {
     pub decide_us: Window,
     pub commands: u64,
     pub stops: BTreeMap<&'static str, u64>,
+    /// Decisions whose action the shield replaced.
+    pub shield_replaced: u64,
 }
 
 #[cfg(test)]

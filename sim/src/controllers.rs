@@ -22,6 +22,11 @@ pub trait Controller {
     /// Called at the start of every episode.
     fn reset(&mut self, _seed: u64) {}
     fn act(&mut self, env: &Env) -> [f32; 2];
+    /// For a filter over another controller (`shield::Shielded`): the actions it
+    /// replaced, and all it was asked for, since it was built.
+    fn replaced(&self) -> Option<[u64; 2]> {
+        None
+    }
 }
 
 /// Turns a velocity target into the normalised increment that reaches it fastest.

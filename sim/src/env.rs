@@ -587,7 +587,7 @@ impl Env {
     /// `Sensors::goal`, what a policy trained on it is given.
     pub fn scan_carrot(&self) -> [f32; 2] {
         let s = &self.scan;
-        let beams = crate::plan::sight::Beams { angle_min: s.angle_min, angle_increment: s.angle_increment, range_min: s.range_min, range_max: s.range_max, ranges: &s.ranges };
+        let beams = crate::plan::sight::Beams::from(s);
         let pose = [self.robot.x, self.robot.y, self.robot.theta];
         let clear = self.scenario.robot.radius + 0.05;
         let c = self.tracker.visible_carrot(&self.guide, self.cfg.lookahead, |c| crate::plan::sight::scan_clear(beams, pose, c, clear));

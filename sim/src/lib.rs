@@ -14,6 +14,7 @@
 //! - [`env`]: one episode: step, reward, metrics, sensors.
 //! - [`reward`], [`metrics`]: the formulas, with their docs.
 //! - [`controllers`]: DWA and the difficulty-floor baselines.
+//! - [`shield`]: a safety filter any controller can drive behind.
 //! - [`eval`], [`batch`]: evaluation runs, batched stepping and episode sources.
 //! - [`render`]: SVG/PNG episodes and charts.
 
@@ -32,6 +33,7 @@ pub mod reward;
 pub mod robot;
 pub mod rosmap;
 pub mod scenario;
+pub mod shield;
 pub mod world;
 
 pub use env::{Env, EnvConfig, EnvCut, Randomise, Sensors, StepResult};

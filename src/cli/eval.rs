@@ -9,6 +9,7 @@ use navrl_learner::eval::PolicyController;
 use navrl_policy::Policy;
 use navrl_sim::controllers::{CarrotFollower, Controller, Dwa, RandomActions, StraightToGoal};
 use navrl_sim::eval::{evaluate_reps, field_test, split_scenarios};
+use navrl_sim::shield::{ShieldConfig, Shielded};
 use navrl_sim::{EnvConfig, EpisodeMetrics, Scenario, Summary};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -58,6 +59,17 @@ pub struct EvalArgs {
     /// without reverse, as `navrl robot` does by default.
     #[arg(long, allow_hyphen_values = true)]
     pub v_min: Option<f32>,
+    /// Also drive every policy behind the safety shield (`navrl_sim::shield`): a
+    /// separate controller, reported as its own row `<name>+shield`.
+    #[arg(long)]
+    pub shield: bool,
+    /// The shield's clearance from every return (m); 0.05 unless given.
+    #[arg(long)]
+    pub shield_margin: Option<f32>,
+    /// The speed (m/s) at which the shield assumes a return may come closer; 0 unless
+    /// given.
+    #[arg(long)]
+    pub shield_unseen_speed: Option<f32>,
 }
 
 impl EvalArgs {
@@ -67,6 +79,14 @@ impl EvalArgs {
         let r = navrl_sim::Randomise { control_period: fixed(self.period), v_max: fixed(self.v_max), v_min: fixed(self.v_min) };
         r.validate().map_err(|e| anyhow::anyhow!("{}", e.replace("randomise.control_period", "--period").replace("randomise.v_max", "--v-max").replace("randomise.v_min", "--v-min")))?;
         Ok(r)
+    }
+
+    /// The shield's settings: the defaults, with what the flags give.
+    fn shield_config(&self) -> anyhow::Result<ShieldConfig> {
+        let d = ShieldConfig::default();
+        let cfg = ShieldConfig { margin: self.shield_margin.unwrap_or(d.margin), unseen_speed: self.shield_unseen_speed.unwrap_or(d.unseen_speed), ..d };
+        cfg.validate().map_err(|e| anyhow::anyhow!("{}", e.replace("shield.", "--shield-").replace('_', "-")))?;
+        Ok(cfg)
     }
 
     /// What the overrides make of the field route's 20 Hz, for its table's title.
@@ -87,6 +107,8 @@ impl EvalArgs {
 #[derive(Clone)]
 pub enum Contender {
     Policy(String, Policy),
+    /// A policy behind the shield.
+    Shielded(String, Policy, ShieldConfig),
     Dwa,
     Carrot,
     Straight,
@@ -97,6 +119,7 @@ impl Contender {
     pub fn name(&self) -> String {
         match self {
             Contender::Policy(n, _) => n.clone(),
+            Contender::Shielded(n, _, _) => format!("{n}+shield"),
             Contender::Dwa => "dwa".into(),
             Contender::Carrot => "carrot-follower".into(),
             Contender::Straight => "straight-to-target".into(),
@@ -107,6 +130,7 @@ impl Contender {
     pub fn controller(&self) -> Box<dyn Controller> {
         match self {
             Contender::Policy(_, p) => Box::new(PolicyController::new(p.clone())),
+            Contender::Shielded(_, p, cfg) => Box::new(Shielded::new(Box::new(PolicyController::new(p.clone())), cfg.clone())),
             Contender::Dwa => Box::new(Dwa::default()),
             Contender::Carrot => Box::new(CarrotFollower),
             Contender::Straight => Box::new(StraightToGoal),
@@ -133,6 +157,8 @@ pub struct Cell {
     pub contender: String,
     pub set: String,
     pub episodes: Vec<EpisodeMetrics>,
+    /// A shielded contender's replaced actions and all its actions.
+    pub replaced: Option<[u64; 2]>,
 }
 
 /// Runs every contender on every set (and the field test when asked), on up to
@@ -146,7 +172,8 @@ pub fn run_all(contenders: &[Contender], sets: &[LegSet], env: &EnvConfig, seeds
         jobs.extend((0..contenders.len()).map(|c| (None, c)));
     }
     let next = AtomicUsize::new(0);
-    let out: Mutex<Vec<Option<anyhow::Result<Vec<EpisodeMetrics>>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    type Job = anyhow::Result<(Vec<EpisodeMetrics>, Option<[u64; 2]>)>;
+    let out: Mutex<Vec<Option<Job>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|scope| {
         for _ in 0..threads.clamp(1, jobs.len().max(1)) {
             scope.spawn(|| loop {
@@ -156,7 +183,8 @@ pub fn run_all(contenders: &[Contender], sets: &[LegSet], env: &EnvConfig, seeds
                 let r = match set {
                     Some(s) => Ok(evaluate_reps(&sets[s].scenarios, ctrl.as_mut(), env, seeds)),
                     None => field_test(ctrl.as_mut(), &EnvConfig { record: false, ..env.clone() }, navrl_sim::scenario::field::ROUNDS).map_err(anyhow::Error::from),
-                };
+                }
+                .map(|e| (e, ctrl.replaced()));
                 out.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(r);
             });
         }
@@ -165,8 +193,8 @@ pub fn run_all(contenders: &[Contender], sets: &[LegSet], env: &EnvConfig, seeds
     jobs.iter()
         .zip(results)
         .map(|(&(set, c), r)| {
-            let episodes = r.context("an evaluation job did not finish")??;
-            Ok(Cell { contender: contenders[c].name(), set: set.map(|s| sets[s].name.clone()).unwrap_or_else(|| FIELD.into()), episodes })
+            let (episodes, replaced) = r.context("an evaluation job did not finish")??;
+            Ok(Cell { contender: contenders[c].name(), set: set.map(|s| sets[s].name.clone()).unwrap_or_else(|| FIELD.into()), episodes, replaced })
         })
         .collect()
 }
@@ -199,7 +227,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         if contenders.iter().any(|c: &Contender| c.name() == name) {
             name = w.display().to_string();
         }
-        contenders.push(Contender::Policy(name, p));
+        contenders.push(Contender::Policy(name.clone(), p.clone()));
+        if a.shield {
+            contenders.push(Contender::Shielded(name, p, a.shield_config()?));
+        }
     }
     if a.dwa {
         contenders.push(Contender::Dwa);
@@ -226,6 +257,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     let cells = run_all(&contenders, &sets, &env, a.seeds, a.field, threads)?;
     let mut json = serde_json::Map::new();
+    let mut shield_json = serde_json::Map::new();
     let mut csv = EPISODE_CSV_HEADER.to_string();
     let names: Vec<String> = sets.iter().map(|s| s.name.clone()).chain(a.field.then(|| FIELD.to_string())).collect();
     for set in &names {
@@ -235,6 +267,17 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         let what = if set == FIELD { a.field_title(legs) } else { format!("{set}: {legs} episodes ({} per leg), identical for every controller", a.seeds) };
         let table: Vec<(&str, &Summary)> = sums.iter().map(|(n, s)| (n.as_str(), s)).collect();
         println!("{what}\n\n{}", Summary::table(&table));
+        let mut replaced = serde_json::Map::new();
+        for c in &row {
+            if let Some([r, n]) = c.replaced {
+                println!("{}: the shield replaced {r} of {n} actions ({:.1} %)", c.contender, 100.0 * r as f64 / n.max(1) as f64);
+                replaced.insert(c.contender.clone(), serde_json::json!({"replaced": r, "actions": n}));
+            }
+        }
+        if !replaced.is_empty() {
+            println!();
+            shield_json.insert(set.clone(), serde_json::Value::Object(replaced));
+        }
         json.insert(set.clone(), serde_json::Value::Object(sums.iter().map(|(n, s)| (n.clone(), serde_json::to_value(s).unwrap_or_default())).collect()));
         for c in row {
             episode_rows(&c.contender, set, &c.episodes, &mut csv);
@@ -244,7 +287,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         std::fs::write(p, csv).with_context(|| format!("writing {}", p.display()))?;
         println!("every episode in {}", p.display());
     }
-    println!("{}", serde_json::json!({"seeds": a.seeds, "sets": json}));
+    let mut out = serde_json::json!({"seeds": a.seeds, "sets": json});
+    if a.shield {
+        out["shield"] = serde_json::json!({"config": a.shield_config()?, "replaced": shield_json});
+    }
+    println!("{out}");
     Ok(())
 }
 

@@ -16,6 +16,12 @@ pub struct Beams<'a> {
     pub ranges: &'a [f32],
 }
 
+impl<'a> From<&'a crate::lidar::LaserScan> for Beams<'a> {
+    fn from(s: &'a crate::lidar::LaserScan) -> Self {
+        Beams { angle_min: s.angle_min, angle_increment: s.angle_increment, range_min: s.range_min, range_max: s.range_max, ranges: &s.ranges }
+    }
+}
+
 /// Whether the segment from the robot at `pose` (x, y, heading) to `c` keeps
 /// `clearance` from every return. A NaN or too-close reading counts as a return at
 /// `range_min` (REP 117: blocked, never free); beyond `range_max` nothing was seen.

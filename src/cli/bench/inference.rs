@@ -39,15 +39,43 @@ pub fn run(b: InferenceBench) -> Result<()> {
     lat.sort_by(f64::total_cmp);
     let q = |p: f64| lat[((lat.len() as f64 * p) as usize).min(lat.len() - 1)];
     let (p50, p99) = (q(0.5), q(0.99));
+    // The shield on the same scan (every action passes), and on a ring 0.3 m away at
+    // 0.8 m/s (none does: the whole grid is searched before braking).
+    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
+    let pass = time_shield(&ranges, 0.5, b.decisions);
+    let blocked = time_shield(&[0.3; 180], 0.8, b.decisions);
+    let sq = |v: &[f64], p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
+    let (pass50, block50, block99) = (sq(&pass, 0.5), sq(&blocked, 0.5), sq(&blocked, 0.99));
     if !b.json {
         println!("variant {} zdim {} latent {} hidden {}: {} decisions (raw state from a 180-beam scan included)", arch.variant.name(), arch.zdim(), arch.latent, arch.hidden, lat.len());
         println!("p50_us {p50:.2} p99_us {p99:.2} (with raw-state features from the scan: p50 {full_p50:.2} us)");
+        println!("shield: p50 {pass50:.2} us when the action passes, p50 {block50:.2} / p99 {block99:.2} us when nothing on its grid does");
     }
     println!(
         "{}",
-        serde_json::json!({"bench": "inference", "p50_us": (p50 * 100.0).round() / 100.0, "p99_us": (p99 * 100.0).round() / 100.0, "p50_with_features_us": (full_p50 * 100.0).round() / 100.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "decisions": lat.len(), "last_action": prev})
+        serde_json::json!({"bench": "inference", "p50_us": (p50 * 100.0).round() / 100.0, "p99_us": (p99 * 100.0).round() / 100.0, "p50_with_features_us": (full_p50 * 100.0).round() / 100.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "decisions": lat.len(), "last_action": prev, "shield_pass_p50_us": (pass50 * 100.0).round() / 100.0, "shield_blocked_p50_us": (block50 * 100.0).round() / 100.0, "shield_blocked_p99_us": (block99 * 100.0).round() / 100.0})
     );
     Ok(())
+}
+
+/// Times `n` filterings of a full-speed action by the safety shield (after 1,000
+/// warm-up ones), at speed `v` on a 180-beam scan of `ranges`; sorted, in us.
+fn time_shield(ranges: &[f32], v: f32, n: usize) -> Vec<f64> {
+    use navrl_sim::plan::sight::Beams;
+    let scan = Beams { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges };
+    let (mut shield, limits) = (navrl_sim::shield::Shield::default(), navrl_sim::robot::RobotConfig::default());
+    let mut lat = Vec::with_capacity(n);
+    for k in 0..n + 1000 {
+        let t0 = Instant::now();
+        let verdict = shield.filter(scan, v, 0.0, &limits, 0.05, [1.0, 0.0]);
+        let t = t0.elapsed();
+        std::hint::black_box(verdict);
+        if k >= 1000 {
+            lat.push(t.as_nanos() as f64 / 1e3);
+        }
+    }
+    lat.sort_by(f64::total_cmp);
+    lat
 }
 
 /// Times `n` batch-1 decisions after 2,000 warm-up ones, on a fixed 180-beam scan:
