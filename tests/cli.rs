@@ -26,6 +26,7 @@ fn benches_end_with_a_json_line() {
     assert!(j["updates_per_s"].as_f64().unwrap() > 0.0);
     let j = last_json(&run_ok(&["bench", "inference", "--decisions", "2000", "--json"]));
     assert!(j["p50_us"].as_f64().unwrap() > 0.0 && j["p99_us"].as_f64().unwrap() >= j["p50_us"].as_f64().unwrap());
+    assert!(j["shield_pass_p50_us"].as_f64().unwrap() > 0.0 && j["shield_blocked_p99_us"].as_f64().unwrap() >= j["shield_blocked_p50_us"].as_f64().unwrap(), "{j}");
     let j = last_json(&run_ok(&["bench", "robot", "--seconds", "2", "--flat-seconds", "1", "--large-hidden", "256", "--json"]));
     assert!(j["loop_p50_us"].as_f64().unwrap() > 0.0 && j["flat_scans_per_s"].as_f64().unwrap() > 0.0 && j["watchdog_max_late_ms"].as_f64().is_some() && j["large_weights_refused"] == 2, "{j}");
     // The machine's share, measured beside it: the transport alone and a bare timer.
@@ -180,6 +181,28 @@ fn bad_input_is_refused_with_a_named_error() {
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--world"));
     let out = navrl().args(["sim", "robot", "--world", world.to_str().unwrap()]).output().unwrap();
     assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("w.yaml"));
+}
+
+/// `navrl eval --shield` adds each policy's `+shield` row on the same episodes, with
+/// what the shield replaced, and refuses a bad setting by the flag's name.
+#[test]
+fn eval_shield_adds_a_shielded_row_on_the_same_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/policies/navrl-full.safetensors");
+    let csv = dir.path().join("ep.csv");
+    let j = last_json(&run_ok(&["eval", "--weights", shipped, "--shield", "--scenarios", "2", "--csv", csv.to_str().unwrap()]));
+    let test = &j["sets"]["test"];
+    assert!(test["navrl-full"]["episodes"] == 24 && test["navrl-full+shield"]["episodes"] == 24, "{j}");
+    let r = &j["shield"]["replaced"]["test"]["navrl-full+shield"];
+    assert!(r["actions"].as_u64().unwrap() > 0 && r["replaced"].as_u64().unwrap() <= r["actions"].as_u64().unwrap(), "{j}");
+    assert_eq!(j["shield"]["config"]["margin"].as_f64().unwrap() as f32, 0.05);
+    // The same seeds and starts for both rows.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let episodes = |row: &str| -> Vec<String> { text.lines().filter(|l| l.starts_with(&format!("{row},"))).map(|l| l.split(',').skip(2).take(6).collect::<Vec<_>>().join(",")).collect() };
+    assert_eq!(episodes("navrl-full"), episodes("navrl-full+shield"));
+    assert_eq!(episodes("navrl-full").len(), 24);
+    let out = navrl().args(["eval", "--weights", shipped, "--shield", "--scenarios", "1", "--shield-margin", "2"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("--shield-margin"), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 /// `navrl eval --period/--v-max/--v-min` drive every episode at those settings: the
