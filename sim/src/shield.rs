@@ -106,11 +106,14 @@ impl Shield {
         // Already within the margin: let through what gets no closer than now, and
         // does not move towards the returns inside it. The second rule is what stops
         // range noise from letting the robot creep in: a scan that shows the wall a
-        // centimetre farther would otherwise allow a centimetre closer.
+        // centimetre farther would otherwise allow a centimetre closer. Returns on
+        // every side (a gap narrower than the margin) give no direction: there only the
+        // first rule holds, or the robot could not drive through.
         let zone = limits.radius + self.cfg.margin;
         let here = self.points.iter().map(|q| q.length()).fold(f32::INFINITY, f32::min);
-        let inside = self.points.iter().filter(|q| q.length() < zone).fold(Vec2::ZERO, |s, q| s + *q / q.length().max(1e-6));
-        let bound = Bound { floor: zone.min(here - 1e-3), toward: (inside.length() > 1e-6).then(|| inside / inside.length()) };
+        let (inside, n_inside) = self.points.iter().filter(|q| q.length() < zone).fold((Vec2::ZERO, 0usize), |(s, n), q| (s + *q / q.length().max(1e-6), n + 1));
+        let one_sided = n_inside > 0 && inside.length() >= 0.5 * n_inside as f32;
+        let bound = Bound { floor: zone.min(here - 1e-3), toward: one_sided.then(|| inside / inside.length()) };
         if self.clear(v, w, limits, dt, action, bound) {
             return Verdict { action, replaced: false };
         }
@@ -247,6 +250,36 @@ mod tests {
             }
         }
         assert!(0.55 - s.x >= limits.radius, "stopped at x = {}", s.x);
+    }
+
+    /// 180 beams all around on walls parallel to +x at y = `left` and y = -`right`.
+    fn corridor(left: f32, right: f32) -> LaserScan {
+        let mut s = LaserScan::empty(&crate::LidarConfig::default());
+        for i in 0..s.ranges.len() {
+            let a = s.angle_min + s.angle_increment * i as f32;
+            let y = if a.sin() > 0.0 { left } else { right };
+            s.ranges[i] = if a.sin().abs() > 0.05 { (y / a.sin().abs()).min(6.0) } else { f32::INFINITY };
+        }
+        s
+    }
+
+    #[test]
+    fn inside_the_margin_it_refuses_moves_towards_a_wall_but_not_along_a_gap() {
+        let limits = RobotConfig::default();
+        // One wall 2 cm from the body on the left: driving on is let through, turning
+        // into it is not.
+        let wall = corridor(0.22, 3.0);
+        let mut sh = Shield::default();
+        assert!(!sh.filter((&wall).into(), 0.3, 0.0, &limits, 0.1, [0.0, 0.0]).replaced);
+        assert!(sh.filter((&wall).into(), 0.3, 0.0, &limits, 0.1, [0.0, 1.0]).replaced);
+        // A gap 2 cm wider than the body on each side, one return behind on the left
+        // missing (as range noise would leave it outside the margin): the rest point
+        // ahead-right on balance, but that is no side to refuse, so it drives on.
+        let mut gap = corridor(0.22, 0.22);
+        let angle = |i: usize| gap.angle_min + gap.angle_increment * i as f32;
+        let behind_left = (0..gap.ranges.len()).find(|&i| angle(i).sin() > 0.0 && angle(i).cos() < -0.2 && gap.ranges[i] < 0.25).unwrap();
+        gap.ranges[behind_left] = f32::INFINITY;
+        assert!(!sh.filter((&gap).into(), 0.3, 0.0, &limits, 0.1, [0.0, 0.0]).replaced);
     }
 
     #[test]
