@@ -16,6 +16,7 @@ ap.add_argument("row")
 ap.add_argument("--seeds", default="1,2,3,4")
 ap.add_argument("--shield", action="store_true", help="the row's `+shield` contenders")
 args = ap.parse_args()
+suffix = "+shield" if args.shield else ""
 
 worlds = {}
 for f in args.files:
@@ -23,7 +24,7 @@ for f in args.files:
     for world, sets in json.loads(last)["sets"].items():
         worlds.setdefault(world, {}).update(sets)
 for world, sets in worlds.items():
-    v = [100 * sets[f"{args.row}-s{s}/best_policy{'+shield' if args.shield else ''}"]["success_rate"] for s in args.seeds.split(",")]
+    v = [100 * sets[f"{args.row}-s{s}/best_policy{suffix}"]["success_rate"] for s in args.seeds.split(",")]
     sd = statistics.stdev(v) if len(v) > 1 else 0.0
     dwa = 100 * sets["dwa"]["success_rate"] if "dwa" in sets else float("nan")
-    print(f"{world}: {args.row}{'+shield' if args.shield else ''} {statistics.mean(v):.1f} ± {sd:.1f} ({', '.join(f'{x:.0f}' for x in v)}), dwa {dwa:.1f}")
+    print(f"{world}: {args.row}{suffix} {statistics.mean(v):.1f} ± {sd:.1f} ({', '.join(f'{x:.0f}' for x in v)}), dwa {dwa:.1f}")

@@ -111,7 +111,7 @@ impl RobotConfig {
                 return Err(format!("`robot.{k}` must be in 1..=1048576, got {v}"));
             }
         }
-        self.shield_config().validate().map_err(|e| format!("`{}", e.replace("shield.", "robot.shield_").replacen(' ', "` ", 1)))?;
+        self.shield_config().validate_as(|field| format!("`robot.shield_{field}`"))?;
         if self.realtime_priority > 99 {
             return Err(format!("`robot.realtime_priority` must be in 0..=99 (0: off), got {}", self.realtime_priority));
         }

@@ -7,7 +7,6 @@ use crate::config::RobotConfig;
 use crate::inputs::Scan;
 use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
 use navrl_policy::Policy;
-use navrl_sim::plan::sight::Beams;
 use navrl_sim::shield::Shield;
 
 /// Why the robot is commanded to stand still.
@@ -165,8 +164,7 @@ impl Controller {
         let c = &self.cfg;
         let mut a = [a[0].clamp(-1.0, 1.0), a[1].clamp(-1.0, 1.0)];
         if c.shield {
-            let beams = Beams { angle_min: sc.angle_min, angle_increment: sc.angle_increment, range_min: sc.range_min, range_max: sc.range_max, ranges: &sc.ranges };
-            let verdict = self.shield.filter(beams, o.velocity[0], o.velocity[1], &c.limits(), c.control_period, a);
+            let verdict = self.shield.filter(sc.beams(), o.velocity[0], o.velocity[1], &c.limits(), c.control_period, a);
             self.shield_replaced += verdict.replaced as u64;
             a = verdict.action;
         }

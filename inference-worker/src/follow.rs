@@ -57,8 +57,7 @@ impl Follower {
 /// `scan`: the simulator's own function (`sim::plan::sight`), which the policies trained
 /// with `arch.obs.goal = "scan_carrot"` saw.
 pub fn scan_clear(scan: &Scan, pose: Tf2, c: Vec2, clearance: f32) -> bool {
-    let beams = navrl_sim::plan::sight::Beams { angle_min: scan.angle_min, angle_increment: scan.angle_increment, range_min: scan.range_min, range_max: scan.range_max, ranges: &scan.ranges };
-    navrl_sim::plan::sight::scan_clear(beams, [pose.x as f32, pose.y as f32, pose.yaw as f32], c, clearance)
+    navrl_sim::plan::sight::scan_clear(scan.beams(), [pose.x as f32, pose.y as f32, pose.yaw as f32], c, clearance)
 }
 
 #[cfg(test)]

@@ -71,6 +71,11 @@ fn check_frame(what: &str, f: &str) -> Result<(), String> {
 }
 
 impl Scan {
+    /// The scan as the simulator's geometry reads it (`sim::plan::sight::Beams`).
+    pub fn beams(&self) -> navrl_sim::plan::sight::Beams<'_> {
+        navrl_sim::plan::sight::Beams { angle_min: self.angle_min, angle_increment: self.angle_increment, range_min: self.range_min, range_max: self.range_max, ranges: &self.ranges }
+    }
+
     pub fn from_ros(m: &LaserScan, cfg: &RobotConfig) -> Result<Scan, String> {
         check_frame("scan", &m.header.frame_id)?;
         let n = m.ranges.len();

@@ -47,13 +47,19 @@ impl Default for ShieldConfig {
 
 impl ShieldConfig {
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_as(|field| format!("shield.{field}"))
+    }
+
+    /// The range checks, each naming its setting as `key` spells a field for the
+    /// caller (a config key, a flag).
+    pub fn validate_as(&self, key: impl Fn(&str) -> String) -> Result<(), String> {
         let finite = |name: &str, x: f32, hi: f32| {
-            if x.is_finite() && (0.0..=hi).contains(&x) { Ok(()) } else { Err(format!("shield.{name} is {x}: give 0 to {hi}")) }
+            if x.is_finite() && (0.0..=hi).contains(&x) { Ok(()) } else { Err(format!("{} is {x}: give 0 to {hi}", key(name))) }
         };
         finite("margin", self.margin, 1.0)?;
         finite("unseen_speed", self.unseen_speed, 3.0)?;
         if !(3..=33).contains(&self.samples) || self.samples % 2 == 0 {
-            return Err(format!("shield.samples is {}: give an odd number from 3 to 33", self.samples));
+            return Err(format!("{} is {}: give an odd number from 3 to 33", key("samples"), self.samples));
         }
         Ok(())
     }

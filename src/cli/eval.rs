@@ -85,7 +85,7 @@ impl EvalArgs {
     fn shield_config(&self) -> anyhow::Result<ShieldConfig> {
         let d = ShieldConfig::default();
         let cfg = ShieldConfig { margin: self.shield_margin.unwrap_or(d.margin), unseen_speed: self.shield_unseen_speed.unwrap_or(d.unseen_speed), ..d };
-        cfg.validate().map_err(|e| anyhow::anyhow!("{}", e.replace("shield.", "--shield-").replace('_', "-")))?;
+        cfg.validate_as(|field| format!("--shield-{}", field.replace('_', "-"))).map_err(anyhow::Error::msg)?;
         Ok(cfg)
     }
 
@@ -220,6 +220,7 @@ fn label(path: &std::path::Path) -> String {
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    let shield = a.shield.then(|| a.shield_config()).transpose()?;
     let mut contenders = vec![];
     for w in &a.weights {
         let p = load_policy(w)?;
@@ -228,8 +229,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             name = w.display().to_string();
         }
         contenders.push(Contender::Policy(name.clone(), p.clone()));
-        if a.shield {
-            contenders.push(Contender::Shielded(name, p, a.shield_config()?));
+        if let Some(cfg) = &shield {
+            contenders.push(Contender::Shielded(name, p, cfg.clone()));
         }
     }
     if a.dwa {
@@ -288,8 +289,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         println!("every episode in {}", p.display());
     }
     let mut out = serde_json::json!({"seeds": a.seeds, "sets": json});
-    if a.shield {
-        out["shield"] = serde_json::json!({"config": a.shield_config()?, "replaced": shield_json});
+    if let Some(cfg) = &shield {
+        out["shield"] = serde_json::json!({"config": cfg, "replaced": shield_json});
     }
     println!("{out}");
     Ok(())

@@ -41,8 +41,7 @@ pub fn run(b: InferenceBench) -> Result<()> {
     let (p50, p99) = (q(0.5), q(0.99));
     // The shield on the same scan (every action passes), and on a ring 0.3 m away at
     // 0.8 m/s (none does: the whole grid is searched before braking).
-    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
-    let pass = time_shield(&ranges, 0.5, b.decisions);
+    let pass = time_shield(&bench_ranges(), 0.5, b.decisions);
     let blocked = time_shield(&[0.3; 180], 0.8, b.decisions);
     let sq = |v: &[f64], p: f64| v[((v.len() as f64 * p) as usize).min(v.len() - 1)];
     let (pass50, block50, block99) = (sq(&pass, 0.5), sq(&blocked, 0.5), sq(&blocked, 0.99));
@@ -56,6 +55,11 @@ pub fn run(b: InferenceBench) -> Result<()> {
         serde_json::json!({"bench": "inference", "p50_us": (p50 * 100.0).round() / 100.0, "p99_us": (p99 * 100.0).round() / 100.0, "p50_with_features_us": (full_p50 * 100.0).round() / 100.0, "variant": arch.variant.name(), "zdim": arch.zdim(), "latent": arch.latent, "hidden": arch.hidden, "decisions": lat.len(), "last_action": prev, "shield_pass_p50_us": (pass50 * 100.0).round() / 100.0, "shield_blocked_p50_us": (block50 * 100.0).round() / 100.0, "shield_blocked_p99_us": (block99 * 100.0).round() / 100.0})
     );
     Ok(())
+}
+
+/// The ranges of the fixed 180-beam scan both timings read.
+fn bench_ranges() -> Vec<f32> {
+    (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect()
 }
 
 /// Times `n` filterings of a full-speed action by the safety shield (after 1,000
@@ -83,7 +87,7 @@ fn time_shield(ranges: &[f32], v: f32, n: usize) -> Vec<f64> {
 pub fn time_decisions(policy: &mut navrl_policy::Policy, n: usize) -> (Vec<f64>, Vec<f64>, [f32; 2]) {
     use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
     let arch = policy.arch.clone();
-    let ranges: Vec<f32> = (0..180).map(|i| 1.0 + (i % 17) as f32 * 0.3).collect();
+    let ranges = bench_ranges();
     let scan = ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / 180.0, range_min: 0.0, range_max: 6.0, ranges: &ranges };
     let sd = arch.obs.state_dim();
     let mut s = vec![0.0f32; sd];
