@@ -8,6 +8,7 @@ use crate::movers::{BehaviourSpec, Behaviour, Mover, MoverSpec, Surroundings};
 use crate::plan::path::PathTracker;
 use crate::plan::Path;
 use crate::reward::{RewardConfig, RewardTerms};
+use crate::shield::Shield;
 use crate::robot::{integrate_arc, RobotConfig, RobotState};
 use crate::scenario::Scenario;
 use crate::world::QueryScratch;
@@ -195,6 +196,8 @@ pub struct Env {
     actions: Vec<[f32; 2]>,
     /// The start's distance from the goal, when a curriculum moved it (`reset_within`).
     within: Option<f32>,
+    /// For the reward's braking term: scratch only, no state between steps.
+    shield: Shield,
 }
 
 /// An episode in progress, as little as rebuilds it bit for bit: the simulator is
@@ -247,6 +250,7 @@ impl Env {
             dynamics: Dynamics::of(&scenario),
             actions: Vec::new(),
             within: None,
+            shield: Shield::default(),
             scenario,
         };
         env.reset(0, 0);
@@ -453,6 +457,8 @@ impl Env {
         let dt = self.dynamics.dt;
         let r = sc.robot.radius;
         let old = self.robot;
+        // On the scan the action was chosen on, before the step replaces it.
+        let refused = self.cfg.reward.braking > 0.0 && !self.shield.passes((&self.scan).into(), old.v, old.w, &self.dynamics.robot, dt, a);
         let mut next = self.dynamics.robot.step(&old, a, dt);
         self.steps += 1;
 
@@ -519,9 +525,9 @@ impl Env {
             None
         };
         let da = [a[0] - self.prev_action[0], a[1] - self.prev_action[1]];
-        let mut terms = self.cfg.reward.terms(progress, arrived, collided.is_some(), da, self.clearance);
+        let mut terms = self.cfg.reward.terms(progress, arrived, collided.is_some(), da, self.clearance, refused);
         let k = self.dynamics.cost_scale;
-        (terms.smooth, terms.clearance, terms.time) = (terms.smooth * k, terms.clearance * k, terms.time * k);
+        (terms.smooth, terms.clearance, terms.time, terms.braking) = (terms.smooth * k, terms.clearance * k, terms.time * k, terms.braking * k);
         let reward = terms.total();
         let moved = (pos - Vec2::new(old.x, old.y)).length();
         self.metrics.record(moved, wrap_angle(next.theta - old.theta), da, self.clearance, next.v, dt, reward);
@@ -747,6 +753,34 @@ mod tests {
         // The body stops at contact, never inside the obstacle.
         assert!(e.robot().x < 4.0 - 0.2 + 1e-3 && e.robot().x > 3.5, "x = {}", e.robot().x);
         assert!(e.step([1.0, 0.0]).outcome == Some(Outcome::Collision));
+    }
+
+    /// The braking term charges the steps from which the robot could no longer stop
+    /// short of the circle, not those far from it, and nothing when its weight is 0.
+    #[test]
+    fn the_braking_cost_charges_the_approach_it_could_not_stop_from() {
+        let charged = |k_b: f32| {
+            let cfg = EnvConfig { reward: RewardConfig { braking: k_b, ..RewardConfig::default() }, ..EnvConfig::default() };
+            let mut e = Env::new(scenario(), cfg);
+            e.reset(0, 1);
+            let mut terms = vec![];
+            for _ in 0..300 {
+                let r = e.step([1.0, 0.0]);
+                assert_eq!(r.reward, r.terms.total());
+                terms.push((r.terms.braking, e.robot().x));
+                if r.outcome.is_some() {
+                    break;
+                }
+            }
+            terms
+        };
+        let with = charged(0.5);
+        assert_eq!(with[0].0, 0.0, "3 m from the circle at rest");
+        let first = with.iter().position(|t| t.0 > 0.0).expect("some step is charged");
+        assert!(with[first..].iter().all(|t| t.0 == 0.5), "every step after the first charged one: {with:?}");
+        // Charged before the contact: the robot was still 10 cm or more from it.
+        assert!(4.0 - 0.2 - with[first].1 > 0.1, "first charged at x = {}", with[first].1);
+        assert!(charged(0.0).iter().all(|t| t.0 == 0.0));
     }
 
     #[test]

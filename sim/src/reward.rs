@@ -5,10 +5,15 @@
 //!     - k_s ||a_t - a_{t-1}||^2                     smooth control
 //!     - k_c max(0, (m - c_t) / m)                   clearance penalty (optional)
 //!     - k_t                                         time cost (optional)
+//!     - k_b [a_t refused]                           braking cost (optional)
 //!
 //! D_t is the distance to the target along the guide path (arc length left plus the
 //! lateral offset), so that approaching through walls earns nothing; a_t is the
 //! normalised action in [-1, 1]^2; c_t is the clearance of the robot's body (m).
+//! a_t is refused when the safety shield (`crate::shield`, its default settings) would
+//! replace it: braking from it would bring the body within 5 cm of a return of the scan
+//! the action was chosen on. Unlike the clearance term it tells actions apart in one
+//! state, which is what the critic needs to prefer the one that can still stop.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,11 +34,14 @@ pub struct RewardConfig {
     pub clearance_margin: f32,
     /// k_t: cost per step (0 disables it).
     pub time: f32,
+    /// k_b: cost of a step whose action the shield would refuse (0 disables it, as
+    /// the paper has it).
+    pub braking: f32,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01 }
+        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01, braking: 0.0 }
     }
 }
 
@@ -45,16 +53,17 @@ pub struct RewardTerms {
     pub smooth: f32,
     pub clearance: f32,
     pub time: f32,
+    pub braking: f32,
 }
 
 impl RewardTerms {
     pub fn total(&self) -> f32 {
-        self.progress + self.terminal - self.smooth - self.clearance - self.time
+        self.progress + self.terminal - self.smooth - self.clearance - self.time - self.braking
     }
 }
 
 impl RewardConfig {
-    pub fn terms(&self, progress_m: f32, arrived: bool, collided: bool, da: [f32; 2], clearance: f32) -> RewardTerms {
+    pub fn terms(&self, progress_m: f32, arrived: bool, collided: bool, da: [f32; 2], clearance: f32, refused: bool) -> RewardTerms {
         let m = self.clearance_margin.max(1e-6);
         RewardTerms {
             progress: self.progress * progress_m,
@@ -62,6 +71,7 @@ impl RewardConfig {
             smooth: self.smooth * (da[0] * da[0] + da[1] * da[1]),
             clearance: self.clearance * ((m - clearance) / m).clamp(0.0, 1.0),
             time: self.time,
+            braking: if refused { self.braking } else { 0.0 },
         }
     }
 }

@@ -106,20 +106,7 @@ impl Shield {
             return Verdict { action: brake, replaced: true };
         }
         let action = action.map(|a| a.clamp(-1.0, 1.0));
-        let reach = (v.abs() + limits.a_max * dt).powi(2) / (2.0 * limits.a_max) + (v.abs() + limits.a_max * dt) * dt * 2.0;
-        let horizon = (v.abs() + limits.a_max * dt) / limits.a_max + 2.0 * dt;
-        self.gather(scan, reach + limits.radius + self.cfg.margin + self.cfg.unseen_speed * horizon);
-        // Already within the margin: let through what gets no closer than now, and
-        // does not move towards the returns inside it. The second rule is what stops
-        // range noise from letting the robot creep in: a scan that shows the wall a
-        // centimetre farther would otherwise allow a centimetre closer. Returns on
-        // every side (a gap narrower than the margin) give no direction: there only the
-        // first rule holds, or the robot could not drive through.
-        let zone = limits.radius + self.cfg.margin;
-        let here = self.points.iter().map(|q| q.length()).fold(f32::INFINITY, f32::min);
-        let (inside, n_inside) = self.points.iter().filter(|q| q.length() < zone).fold((Vec2::ZERO, 0usize), |(s, n), q| (s + *q / q.length().max(1e-6), n + 1));
-        let one_sided = n_inside > 0 && inside.length() >= 0.5 * n_inside as f32;
-        let bound = Bound { floor: zone.min(here - 1e-3), toward: one_sided.then(|| inside / inside.length()) };
+        let bound = self.bound(scan, v, limits, dt);
         if self.clear(v, w, limits, dt, action, bound) {
             return Verdict { action, replaced: false };
         }
@@ -135,6 +122,36 @@ impl Shield {
             }
         }
         Verdict { action: best.map_or(brake, |(_, a)| a), replaced: true }
+    }
+
+    /// Whether `filter` would let `action` through unchanged, without looking for a
+    /// replacement: the one check, for a reward that charges what the shield refuses.
+    pub fn passes(&mut self, scan: Beams, v: f32, w: f32, limits: &RobotConfig, dt: f32, action: [f32; 2]) -> bool {
+        let (v, w) = (if v.is_finite() { v } else { 0.0 }, if w.is_finite() { w } else { 0.0 });
+        if !action.iter().all(|a| a.is_finite()) {
+            return false;
+        }
+        let bound = self.bound(scan, v, limits, dt);
+        self.clear(v, w, limits, dt, action.map(|a| a.clamp(-1.0, 1.0)), bound)
+    }
+
+    /// Gathers the returns within reach of this period's manoeuvre and the bound its
+    /// arcs must keep to.
+    fn bound(&mut self, scan: Beams, v: f32, limits: &RobotConfig, dt: f32) -> Bound {
+        let reach = (v.abs() + limits.a_max * dt).powi(2) / (2.0 * limits.a_max) + (v.abs() + limits.a_max * dt) * dt * 2.0;
+        let horizon = (v.abs() + limits.a_max * dt) / limits.a_max + 2.0 * dt;
+        self.gather(scan, reach + limits.radius + self.cfg.margin + self.cfg.unseen_speed * horizon);
+        // Already within the margin: let through what gets no closer than now, and
+        // does not move towards the returns inside it. The second rule is what stops
+        // range noise from letting the robot creep in: a scan that shows the wall a
+        // centimetre farther would otherwise allow a centimetre closer. Returns on
+        // every side (a gap narrower than the margin) give no direction: there only the
+        // first rule holds, or the robot could not drive through.
+        let zone = limits.radius + self.cfg.margin;
+        let here = self.points.iter().map(|q| q.length()).fold(f32::INFINITY, f32::min);
+        let (inside, n_inside) = self.points.iter().filter(|q| q.length() < zone).fold((Vec2::ZERO, 0usize), |(s, n), q| (s + *q / q.length().max(1e-6), n + 1));
+        let one_sided = n_inside > 0 && inside.length() >= 0.5 * n_inside as f32;
+        Bound { floor: zone.min(here - 1e-3), toward: one_sided.then(|| inside / inside.length()) }
     }
 
     /// The scan's returns within `reach` of the robot, in its frame.
@@ -256,6 +273,25 @@ mod tests {
             }
         }
         assert!(0.55 - s.x >= limits.radius, "stopped at x = {}", s.x);
+    }
+
+    /// `passes` is `filter`'s first check alone: it agrees with whether `filter` replaces.
+    #[test]
+    fn passes_agrees_with_filter() {
+        let limits = RobotConfig::default();
+        let mut sh = Shield::default();
+        let mut seen = [0usize; 2];
+        for d in [0.25, 0.4, 0.55, 0.8, 1.5, 3.0] {
+            let scan = wall_ahead(d);
+            for v in [0.0, 0.4, 1.0, f32::NAN] {
+                for a in [[1.0, 0.0], [0.0, 0.0], [-1.0, 0.0], [0.5, 1.0], [f32::NAN, 0.0]] {
+                    let pass = sh.passes((&scan).into(), v, 0.0, &limits, 0.1, a);
+                    assert_eq!(pass, !sh.filter((&scan).into(), v, 0.0, &limits, 0.1, a).replaced, "wall {d} m, v {v}, action {a:?}");
+                    seen[pass as usize] += 1;
+                }
+            }
+        }
+        assert!(seen[0] > 0 && seen[1] > 0, "both verdicts occur: {seen:?}");
     }
 
     /// 180 beams all around on walls parallel to +x at y = `left` and y = -`right`.

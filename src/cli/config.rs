@@ -105,6 +105,10 @@ impl NavrlConfig {
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
             return Err(format!("`ppo.rollout` must be in 1..=65536, got {}", self.ppo.rollout));
         }
+        let k_b = self.env.reward.braking;
+        if !(k_b.is_finite() && k_b >= 0.0) {
+            return Err(format!("`env.reward.braking` must be a finite cost >= 0, got {k_b}"));
+        }
         self.rollout.randomise.validate().map_err(|e| format!("rollout.{e}"))?;
         self.rollout.curriculum.validate()?;
         if self.run.lockstep_cut_every == 0 {
@@ -207,6 +211,8 @@ mod tests {
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
             ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
             ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
+            ("[env.reward]\nbraking = -1\n", "env.reward.braking"),
+            ("[env.reward]\nbraking = nan\n", "env.reward.braking"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 21] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "default", "tiny"];
+const PRESETS: [&str; 22] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -226,6 +226,14 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // full and frames-1 again, for 8 seeds: whether a single state's lower collisions
         // hold, and how often its runs stand still, against eq. 3's two states.
         "history" => vec![full(), frames_1(), dwa()],
+        // Against the collisions, from the shield's check: a cost on every step whose
+        // action the robot could not brake from 5 cm clear of the scan, so that the
+        // critic tells apart, in one state, the action that can still stop.
+        "braking" => vec![
+            full(),
+            departure("braking-2", "a cost of 2 on each step whose action the safety shield would refuse (env.reward.braking = 2; 0 by default)", |c| c.env.reward.braking = 2.0),
+            dwa(),
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
