@@ -140,12 +140,14 @@ fn an_episode_budget_stops_training_and_paces_validation() {
     assert!(p.finish(Duration::from_secs(200)).success());
     let stopped = p.json("event", "stopped");
     assert!(stopped["stopped_by"].as_str().unwrap().starts_with("episode budget"), "{stopped}");
-    // Validation came every 20 episodes, as counted from the workers' stats.
+    // Validation came at most once per 20 episodes, as counted from the workers' stats
+    // (each second): at the first update past each multiple of 20 that the count crossed,
+    // so a count that jumps past two multiples during an evaluation gets one.
     let csv = std::fs::read_to_string(dir.path().join("ep/eval.csv")).unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|h| *h == "episodes").unwrap();
     let val: Vec<u64> = csv.lines().skip(1).filter(|l| l.starts_with("val,")).map(|l| l.split(',').nth(col).unwrap().parse().unwrap()).collect();
-    assert!(!val.is_empty() && val.windows(2).all(|w| w[1] >= w[0] + 20) && val[0] >= 20, "validation at episodes {val:?}");
+    assert!(!val.is_empty() && val.windows(2).all(|w| w[1] / 20 > w[0] / 20) && val[0] >= 20, "validation at episodes {val:?}");
 }
 
 #[test]

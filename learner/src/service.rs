@@ -40,7 +40,9 @@ pub struct LearnerConfig {
     pub eval_every_env_steps: u64,
     /// When above 0: evaluate every this many finished episodes instead (the paper's
     /// "validation every 20 episodes"), counted by the embedding process from its
-    /// workers' stats (`LearnerShared::episodes`).
+    /// workers' stats (`LearnerShared::episodes`): once at the first update past each
+    /// multiple of N the count reaches, so a count that jumps two multiples (stats come
+    /// each second, and an evaluation blocks updates) gives one evaluation, not two.
     pub eval_every_episodes: u64,
     /// Held-out test scenarios per evaluation (12 legs each).
     pub eval_scenarios: usize,
