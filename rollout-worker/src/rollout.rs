@@ -89,6 +89,10 @@ pub struct RolloutConfig {
     pub randomise: Randomise,
     /// Training episodes start near the goal first (`CurriculumConfig::off`: the paper).
     pub curriculum: CurriculumConfig,
+    /// The worker's env steps before `env.reward.braking` is charged (0: from the first).
+    /// A cost on fast approaches from the start can leave the policy standing still
+    /// before it has learnt that goals pay (docs/training.md); counted per worker process.
+    pub braking_after: u64,
     /// n-step returns, from `ddpg.n_step` and `ddpg.gamma` (not a key of its own).
     #[serde(skip)]
     pub returns: Returns,
@@ -110,7 +114,7 @@ impl Default for Returns {
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), curriculum: CurriculumConfig::default(), returns: Returns::default() }
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), curriculum: CurriculumConfig::default(), braking_after: 0, returns: Returns::default() }
     }
 }
 
@@ -172,6 +176,8 @@ pub struct Rollout {
     pub worker: String,
     pub epoch: u64,
     envs: BatchEnv,
+    /// `env.reward.braking` as configured; the envs charge it from `braking_after` on.
+    braking: f32,
     stacks: Vec<FrameStack>,
     noise: Vec<NoiseState>,
     /// Current stacked raw state per env (M x zd) and previous actions (M x ad).
@@ -207,6 +213,7 @@ impl Rollout {
         let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
         let m = cfg.envs.max(1);
         env.randomise = cfg.randomise.clone();
+        let braking = env.reward.braking;
         let envs = BatchEnv::new(m, Box::new(pool) as Box<dyn EpisodeSource>, env, cfg.curriculum.at(0));
         let (zd, ad, sd) = (arch.zdim(), arch.adim, arch.obs.state_dim());
         let mut r = Rollout {
@@ -236,6 +243,7 @@ impl Rollout {
             open: vec![VecDeque::new(); m],
             spare: Vec::new(),
             envs,
+            braking,
             cfg,
         };
         for i in 0..m {
@@ -315,6 +323,9 @@ impl Rollout {
             }
         }
         let actions: Vec<[f32; 2]> = (0..m).map(|i| [self.acts[i * ad], self.acts[i * ad + 1.min(ad - 1)]]).collect();
+        // A function of env_steps alone, so a restored cut charges as the run it came from.
+        let k_b = if self.env_steps >= self.cfg.braking_after { self.braking } else { 0.0 };
+        self.envs.envs.iter_mut().for_each(|e| e.cfg.reward.braking = k_b);
         let results: Vec<_> = self.envs.step(&actions).to_vec();
         let ppo = self.on_policy;
         for (i, r) in results.iter().enumerate() {
@@ -579,6 +590,31 @@ mod tests {
         eprintln!("arrivals: near {near:?}, far {far:?}");
         assert!(near.0 >= 8, "starts 1 m out: {near:?}");
         assert_eq!(far.0, 0, "the legs' own starts: {far:?}");
+    }
+
+    /// `braking_after` holds the braking cost back: on one seed (random actions, so the
+    /// same trajectories), every reward before it is the cost-free run's, every one after
+    /// it the run's charged from the start, and both windows hold charged steps.
+    #[test]
+    fn the_braking_cost_is_charged_from_braking_after_on() {
+        let arch = small(Variant::Full);
+        let rewards = |k_b: f32, braking_after: u64| {
+            let cfg = RolloutConfig { envs: 8, warmup_steps: u64::MAX, braking_after, ..Default::default() };
+            let env = EnvConfig { reward: navrl_sim::reward::RewardConfig { braking: k_b, ..Default::default() }, ..Default::default() };
+            let mut r = Rollout::new(cfg, env, &arch, "w0", 1, 3, 0, 1).unwrap();
+            (0..400)
+                .map(|_| {
+                    let mut b = r.empty_batch();
+                    r.step(&mut b);
+                    b.reward.0
+                })
+                .collect::<Vec<_>>()
+        };
+        let (free, early, late) = (rewards(0.0, 0), rewards(5.0, 0), rewards(5.0, 200 * 8));
+        let (before, after) = (0..200, 200..400);
+        assert!(before.clone().all(|t| late[t] == free[t]), "charged before braking_after");
+        assert!(after.clone().all(|t| late[t] == early[t]), "not charged after braking_after");
+        assert!(before.clone().any(|t| early[t] != free[t]) && after.clone().any(|t| late[t] != free[t]), "no step was refused in a window");
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 22] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "default", "tiny"];
+const PRESETS: [&str; 23] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -234,12 +234,26 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             departure("braking-2", "a cost of 2 on each step whose action the safety shield would refuse (env.reward.braking = 2; 0 by default)", |c| c.env.reward.braking = 2.0),
             dwa(),
         ],
+        // The same cost charged only once the curriculum is over, so that the policy has
+        // learnt that goals pay before it learns that moving near things costs.
+        "braking-late" => vec![
+            full(),
+            departure("braking-late-2", "a cost of 2 on each step whose action the safety shield would refuse, from the worker's 1,000,000th env step on, when the curriculum is over (env.reward.braking = 2, rollout.braking_after = 1000000; 0 and 0 by default)", |c| late_braking(c, 2.0)),
+            departure("braking-late-4", "braking-late-2 at a cost of 4", |c| late_braking(c, 4.0)),
+            dwa(),
+        ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
         "tiny" => vec![full(), ddpg()],
         other => anyhow::bail!("unknown preset `{other}` ({})", PRESETS.join(", ")),
     })
+}
+
+/// The braking cost from the end of the curriculum on.
+fn late_braking(c: &mut NavrlConfig, k_b: f32) {
+    c.env.reward.braking = k_b;
+    c.rollout.braking_after = c.rollout.curriculum.steps;
 }
 
 /// Prioritised replay with the defaults of its other settings.
