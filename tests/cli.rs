@@ -131,7 +131,7 @@ fn train_tiny_then_eval_and_resume() {
 #[test]
 fn an_episode_budget_stops_training_and_paces_validation() {
     let dir = tempfile::tempdir().unwrap();
-    let cfg = write_config(dir.path(), "[run]\nmax_episodes = 60\n[learner]\neval_every_env_steps = 0\neval_every_episodes = 20\neval_scenarios = 1\n");
+    let cfg = write_config(dir.path(), "[run]\nmax_episodes = 150\n[learner]\neval_every_env_steps = 0\neval_every_episodes = 20\neval_scenarios = 1\n");
     let mut p = Proc::start({
         let mut c = navrl();
         c.args(["train", "--quiet", "--config", cfg.to_str().unwrap(), "--runs-dir", dir.path().to_str().unwrap(), "--name", "ep", "--minutes", "3", "--final-eval-scenarios", "0"]);
