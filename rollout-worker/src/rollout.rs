@@ -92,6 +92,7 @@ pub struct RolloutConfig {
     /// The worker's env steps before `env.reward.braking` is charged (0: from the first).
     /// A cost on fast approaches from the start can leave the policy standing still
     /// before it has learnt that goals pay (docs/training.md); counted per worker process.
+    /// 1,000,000 by default: the curriculum's end (`curriculum.steps`).
     pub braking_after: u64,
     /// n-step returns, from `ddpg.n_step` and `ddpg.gamma` (not a key of its own).
     #[serde(skip)]
@@ -114,7 +115,7 @@ impl Default for Returns {
 
 impl Default for RolloutConfig {
     fn default() -> Self {
-        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), curriculum: CurriculumConfig::default(), braking_after: 0, returns: Returns::default() }
+        RolloutConfig { envs: 16, noise: NoiseConfig::default(), warmup_steps: 2_000, pool: PoolConfig::default(), randomise: Randomise::default(), curriculum: CurriculumConfig::default(), braking_after: CurriculumConfig::default().steps, returns: Returns::default() }
     }
 }
 

@@ -5,7 +5,7 @@
 //!     - k_s ||a_t - a_{t-1}||^2                     smooth control
 //!     - k_c max(0, (m - c_t) / m)                   clearance penalty (optional)
 //!     - k_t                                         time cost (optional)
-//!     - k_b [a_t refused]                           braking cost (optional)
+//!     - k_b [a_t refused]                           braking cost (navrl's; 0: the paper's)
 //!
 //! D_t is the distance to the target along the guide path (arc length left plus the
 //! lateral offset), so that approaching through walls earns nothing; a_t is the
@@ -34,14 +34,15 @@ pub struct RewardConfig {
     pub clearance_margin: f32,
     /// k_t: cost per step (0 disables it).
     pub time: f32,
-    /// k_b: cost of a step whose action the shield would refuse (0 disables it, as
-    /// the paper has it).
+    /// k_b: cost of a step whose action the shield would refuse. 2 by default, a
+    /// departure from the paper (0 disables it, the paper's reward); the rollout
+    /// charges it only from `rollout.braking_after` on (docs/training.md).
     pub braking: f32,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01, braking: 0.0 }
+        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01, braking: 2.0 }
     }
 }
 

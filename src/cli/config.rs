@@ -77,6 +77,18 @@ impl NavrlConfig {
         Ok(c)
     }
 
+    /// A config navrl wrote itself (a run's config.toml, an experiment row's), perhaps
+    /// by an older navrl: a key it lacks that was added with one default and later
+    /// given another takes the first, which is what that run trained with.
+    pub fn parse_written(text: &str, name: &str) -> anyhow::Result<NavrlConfig> {
+        Self::parse(&with_first_defaults(text), name)
+    }
+
+    pub fn load_written(path: &Path) -> anyhow::Result<NavrlConfig> {
+        let text = navrl_sim::error::read_text(path, 1 << 20).with_context(|| format!("reading config {}", path.display()))?;
+        Self::parse_written(&text, &path.display().to_string())
+    }
+
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("config serialises")
     }
@@ -173,6 +185,36 @@ impl NavrlConfig {
     }
 }
 
+/// The keys whose default changed after they were added, with their first default
+/// (the commit that changed it in brackets).
+fn first_defaults() -> [(&'static str, &'static str, toml::Value); 5] {
+    use toml::Value::{Float, Integer};
+    [
+        ("ddpg", "n_step", Integer(1)),                      // 17b3b6a: 3
+        ("rollout.curriculum", "start_within", Float(0.0)), // 3c840e1: 1 m
+        ("rollout.curriculum", "steps", Integer(0)),        // 3c840e1: 1,000,000
+        ("env.reward", "braking", Float(0.0)),              // the braking-late default: 2
+        ("rollout", "braking_after", Integer(0)),           // the braking-late default: 1,000,000
+    ]
+}
+
+/// `text` with each key of `first_defaults` it lacks set to its first default
+/// (unchanged when it is not a TOML table, so that parse names the error).
+fn with_first_defaults(text: &str) -> String {
+    let Ok(mut doc) = text.parse::<toml::Table>() else { return text.to_string() };
+    for (section, key, first) in first_defaults() {
+        let mut t = &mut doc;
+        for part in section.split('.') {
+            t = match t.entry(part).or_insert_with(|| toml::Value::Table(Default::default())) {
+                toml::Value::Table(next) => next,
+                _ => return text.to_string(),
+            };
+        }
+        t.entry(key).or_insert(first);
+    }
+    doc.to_string()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -182,6 +224,23 @@ mod tests {
         let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/default.toml")).unwrap();
         let c = NavrlConfig::parse(&text, "default.toml").unwrap();
         assert_eq!(c, NavrlConfig::default(), "configs/default.toml must document the built-in defaults");
+    }
+
+    /// A run's config written before n_step, the curriculum and the braking cost existed
+    /// resumes as it trained: with their first defaults, not today's; a config a user
+    /// writes takes today's.
+    #[test]
+    fn a_written_config_lacking_a_later_key_takes_its_first_default() {
+        let old = "[run]\nname = \"old\"\n[ddpg]\ngamma = 0.99\n";
+        let c = NavrlConfig::parse_written(old, "config.toml").unwrap();
+        assert_eq!((c.ddpg.n_step, c.rollout.curriculum.clone(), c.env.reward.braking, c.rollout.braking_after), (1, navrl_worker::rollout::CurriculumConfig::off(), 0.0, 0));
+        assert_eq!((c.run.name.as_str(), c.ddpg.gamma, c.rollout.envs), ("old", 0.99, RolloutConfig::default().envs), "the rest as written or today's");
+        let today = NavrlConfig::parse(old, "mine.toml").unwrap();
+        assert_eq!((today.ddpg.n_step, today.env.reward.braking), (3, 2.0));
+        let full = NavrlConfig::default();
+        assert_eq!(NavrlConfig::parse_written(&full.to_toml(), "config.toml").unwrap(), full, "a complete config is read as written");
+        let e = NavrlConfig::parse_written("[ddpg]\nn_step = \"x\"\n", "config.toml").unwrap_err().to_string();
+        assert!(e.contains("config.toml") && e.contains("n_step"), "{e}");
     }
 
     #[test]

@@ -99,7 +99,7 @@ fn pick_run_dir(runs: &Path, name: &str) -> PathBuf {
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let (mut cfg, run_dir) = match &a.resume {
         Some(dir) => {
-            let c = NavrlConfig::load(&dir.join("config.toml")).with_context(|| format!("resuming {}", dir.display()))?;
+            let c = NavrlConfig::load_written(&dir.join("config.toml")).with_context(|| format!("resuming {}", dir.display()))?;
             (c, dir.clone())
         }
         None => {

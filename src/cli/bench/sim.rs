@@ -31,7 +31,10 @@ pub fn run(b: SimBench) -> Result<()> {
     };
     let sc = Arc::new(sc);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(0);
-    let mut envs: Vec<Env> = (0..b.envs.max(1)).map(|_| Env::new(sc.clone(), EnvConfig::default())).collect();
+    // The simulator alone, as ir-sim's bench measures it: without the reward's braking
+    // check, which is the shield's (timed by `bench inference`) and charged only late in training.
+    let cfg = EnvConfig { reward: navrl_sim::reward::RewardConfig { braking: 0.0, ..Default::default() }, ..EnvConfig::default() };
+    let mut envs: Vec<Env> = (0..b.envs.max(1)).map(|_| Env::new(sc.clone(), cfg.clone())).collect();
     let clearance = sc.robot.radius + 0.1;
     // Resets as ir-sim's bench does them: a random free start, on collision, arrival or 300 steps.
     let reset = |e: &mut Env, rng: &mut rand_pcg::Pcg64Mcg| {

@@ -23,7 +23,7 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// `paper` (Tables 5 and 6 and navrl's departures), `robot` (the sim-to-robot gap: training-rate and speed randomisation), `safety` (the reward's collision and clearance terms, a longer warm-up), `warmup` (the longer warm-up beside `full`, for more seeds), `capacity`, `noise`, `replay`, `delay`, `sectors`, `ratio`, `nstep`, `horizon`, `curriculum`, `critic`, `prioritized`, `prioritized-variants`, `collisions`, `frames`, `history`, `braking` and `braking-late` (departures beside `full`: docs/training.md), `default` (the default config beside DWA) or `tiny` (two rows, for tests).
+    /// `paper` (Tables 5 and 6 and navrl's departures), `robot` (the sim-to-robot gap: training-rate and speed randomisation), `safety` (the reward's collision and clearance terms, a longer warm-up), `warmup` (the longer warm-up beside `full`, for more seeds), `capacity`, `noise`, `replay`, `delay`, `sectors`, `ratio`, `nstep`, `horizon`, `curriculum`, `critic`, `prioritized`, `prioritized-variants`, `collisions`, `frames`, `history`, `braking`, `braking-late` and `smoothing` (departures beside `full`: docs/training.md), `default` (the default config beside DWA) or `tiny` (two rows, for tests).
     #[arg(long, default_value = "paper")]
     pub preset: String,
     /// Seeds per learned row (1, 2, ... N).
@@ -222,7 +222,7 @@ fn same_config(out: &Path, name: &str, cfg: &NavrlConfig) -> anyhow::Result<()> 
     let path = config_path(out, name);
     let Ok(text) = std::fs::read_to_string(&path) else { return Ok(()) };
     let now = cfg.to_toml();
-    let before = NavrlConfig::parse(&text, &path.display().to_string()).map(|c| c.to_toml()).unwrap_or(text);
+    let before = NavrlConfig::parse_written(&text, &path.display().to_string()).map(|c| c.to_toml()).unwrap_or(text);
     if before != now {
         let diff: Vec<String> = before.lines().zip(now.lines()).filter(|(b, n)| b != n).take(3).map(|(b, n)| format!("`{}` then, `{}` now", b.trim(), n.trim())).collect();
         anyhow::bail!("{name} in {} was trained with another config than its row gives now ({}); give another --out", out.display(), diff.join("; "));
@@ -413,5 +413,15 @@ mod tests {
         std::fs::write(out.path().join("configs/full-s1.toml"), old.to_toml()).unwrap();
         let e = same_config(out.path(), "full-s1", &now).unwrap_err().to_string();
         assert!(e.contains("full-s1") && e.contains("capacity = 100000") && e.contains("capacity = 1000000"), "{e}");
+        // Written before the braking keys existed: it trained without the cost, so it
+        // is not today's `full`, though their missing keys would read as today's.
+        let text = now.to_toml().lines().filter(|l| !l.starts_with("braking")).collect::<Vec<_>>().join("\n");
+        assert!(!text.contains("braking ="), "both keys removed");
+        std::fs::write(out.path().join("configs/full-s1.toml"), &text).unwrap();
+        let e = same_config(out.path(), "full-s1", &now).unwrap_err().to_string();
+        assert!(e.contains("braking = 0.0") && e.contains("braking = 2.0"), "{e}");
+        let mut paper = now.clone();
+        (paper.env.reward.braking, paper.rollout.braking_after) = (0.0, 0);
+        assert!(same_config(out.path(), "full-s1", &paper).is_ok(), "the old run is the paper's reward");
     }
 }

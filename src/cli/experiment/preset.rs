@@ -36,7 +36,7 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m, a braking cost of 2 from the curriculum's end)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
 /// The paper's replay table (Table 4), a tenth of navrl's.
@@ -46,6 +46,11 @@ fn replay_paper() -> Row {
 
 fn no_curriculum() -> Row {
     departure("no-curriculum", "every training episode from its leg's own start, as the paper (rollout.curriculum.start_within = 0; 1 m by default)", |c| c.rollout.curriculum = navrl_worker::rollout::CurriculumConfig::off())
+}
+
+/// The paper's reward, without the braking cost (the default since docs/results-braking-late).
+fn no_braking() -> Row {
+    departure("no-braking", "the paper's reward: no cost on actions the safety shield would refuse (env.reward.braking = 0; 2 from the 1,000,000th env step by default)", |c| c.env.reward.braking = 0.0)
 }
 
 fn one_step() -> Row {
@@ -75,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 23] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "default", "tiny"];
+const PRESETS: [&str; 24] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -102,6 +107,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             replay_paper(),
             one_step(),
             no_curriculum(),
+            no_braking(),
             departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
                 c.ddpg.twin_critic = false;
                 c.ddpg.target_noise = 0.0;
@@ -228,18 +234,31 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "history" => vec![full(), frames_1(), dwa()],
         // Against the collisions, from the shield's check: a cost on every step whose
         // action the robot could not brake from 5 cm clear of the scan, so that the
-        // critic tells apart, in one state, the action that can still stop.
+        // critic tells apart, in one state, the action that can still stop. The
+        // default charges it from the curriculum's end on (docs/results-braking-late,
+        // where this preset's rows were `full` without it and `braking-late-2`);
+        // docs/results-braking ran `braking-2` from the first step against a default
+        // without it.
         "braking" => vec![
             full(),
-            departure("braking-2", "a cost of 2 on each step whose action the safety shield would refuse (env.reward.braking = 2; 0 by default)", |c| c.env.reward.braking = 2.0),
+            no_braking(),
+            departure("braking-early", "the braking cost from the worker's first env step, not the curriculum's end (rollout.braking_after = 0; 1,000,000 by default)", |c| c.rollout.braking_after = 0),
             dwa(),
         ],
-        // The same cost charged only once the curriculum is over, so that the policy has
-        // learnt that goals pay before it learns that moving near things costs.
+        // The cost's size: twice the default's.
         "braking-late" => vec![
             full(),
-            departure("braking-late-2", "a cost of 2 on each step whose action the safety shield would refuse, from the worker's 1,000,000th env step on, when the curriculum is over (env.reward.braking = 2, rollout.braking_after = 1000000; 0 and 0 by default)", |c| late_braking(c, 2.0)),
-            departure("braking-late-4", "braking-late-2 at a cost of 4", |c| late_braking(c, 4.0)),
+            no_braking(),
+            departure("braking-late-4", "a braking cost of 4 (env.reward.braking; 2 by default)", |c| c.env.reward.braking = 4.0),
+            dwa(),
+        ],
+        // Against the jitter the braking cost added: twice eq. 13's smoothness weight,
+        // which took prioritised replay's jitter from 0.425 to 0.346 (prioritized-variants),
+        // and four times.
+        "smoothing" => vec![
+            full(),
+            departure("lambda2-0.1", "twice the smoothness weight of eq. 13 (ddpg.lambda2 = 0.1, 0.05 by default)", |c| c.ddpg.lambda2 = 0.1),
+            departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
@@ -248,12 +267,6 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "tiny" => vec![full(), ddpg()],
         other => anyhow::bail!("unknown preset `{other}` ({})", PRESETS.join(", ")),
     })
-}
-
-/// The braking cost from the end of the curriculum on.
-fn late_braking(c: &mut NavrlConfig, k_b: f32) {
-    c.env.reward.braking = k_b;
-    c.rollout.braking_after = c.rollout.curriculum.steps;
 }
 
 /// Prioritised replay with the defaults of its other settings.
