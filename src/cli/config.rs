@@ -193,8 +193,8 @@ fn first_defaults() -> [(&'static str, &'static str, toml::Value); 5] {
         ("ddpg", "n_step", Integer(1)),                      // 17b3b6a: 3
         ("rollout.curriculum", "start_within", Float(0.0)), // 3c840e1: 1 m
         ("rollout.curriculum", "steps", Integer(0)),        // 3c840e1: 1,000,000
-        ("env.reward", "braking", Float(0.0)),              // the braking-late default: 2
-        ("rollout", "braking_after", Integer(0)),           // the braking-late default: 1,000,000
+        ("env.reward", "braking", Float(0.0)),              // 8144ff7: 2
+        ("rollout", "braking_after", Integer(0)),           // 8144ff7: 1,000,000
     ]
 }
 
