@@ -67,8 +67,7 @@ pub struct NavrlConfig {
 
 impl NavrlConfig {
     pub fn load(path: &Path) -> anyhow::Result<NavrlConfig> {
-        let text = navrl_sim::error::read_text(path, 1 << 20).with_context(|| format!("reading config {}", path.display()))?;
-        Self::parse(&text, &path.display().to_string())
+        Self::parse(&read(path)?, &path.display().to_string())
     }
 
     pub fn parse(text: &str, name: &str) -> anyhow::Result<NavrlConfig> {
@@ -85,8 +84,7 @@ impl NavrlConfig {
     }
 
     pub fn load_written(path: &Path) -> anyhow::Result<NavrlConfig> {
-        let text = navrl_sim::error::read_text(path, 1 << 20).with_context(|| format!("reading config {}", path.display()))?;
-        Self::parse_written(&text, &path.display().to_string())
+        Self::parse_written(&read(path)?, &path.display().to_string())
     }
 
     pub fn to_toml(&self) -> String {
@@ -185,8 +183,13 @@ impl NavrlConfig {
     }
 }
 
+/// A config file's text, bounded at 1 MiB.
+fn read(path: &Path) -> anyhow::Result<String> {
+    navrl_sim::error::read_text(path, 1 << 20).with_context(|| format!("reading config {}", path.display()))
+}
+
 /// The keys whose default changed after they were added, with their first default
-/// (the commit that changed it in brackets).
+/// (in the comment: the commit that changed it, and to what).
 fn first_defaults() -> [(&'static str, &'static str, toml::Value); 5] {
     use toml::Value::{Float, Integer};
     [
