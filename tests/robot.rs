@@ -418,6 +418,14 @@ fn watchdog_stops_within_one_period_for_every_reason() {
     let after: Vec<_> = h.cmds.lock().unwrap().iter().filter(|c| c.0 > t).cloned().collect();
     assert!(after.len() >= 3 && after.iter().all(|c| c.1 != 0.0), "refused weights must not stop the robot: {after:?}");
     assert_eq!(h.stats.lock().unwrap().as_ref().unwrap().policy_version, 1);
+    // A wall 0.3 m ahead: beyond the emergency distance (0.25 m), nearer than the
+    // policy's 0.3 m/s and its push for more need to brake 5 cm clear. The shield
+    // steps in, and the live stats say so.
+    let before = h.stats.lock().unwrap().as_ref().unwrap().shield_replaced;
+    h.set(|s| s.front = 0.3);
+    h.wait_stat("the shield stepping in", |s| s.shield_replaced > before);
+    h.set(|s| s.front = 6.0);
+    h.wait_driving(Duration::from_secs(5));
     // Finite weights with a non-finite output: installed, then every decision stops.
     table.push(("non_finite_output", case(&h, "non_finite_output", |h| {
         h.publish_weights(&weights_msg(&overflowing(3), "robottest"));
@@ -441,6 +449,7 @@ fn watchdog_stops_within_one_period_for_every_reason() {
     eprintln!("watchdog reaction (ms): {:?}; robot summary: {summary}", table.iter().map(|(r, d)| (r, (d.as_secs_f64() * 1e4).round() / 10.0)).collect::<Vec<_>>());
     h.check_watchdog_late(&summary);
     assert_eq!(s["weights_refused"], 3, "{summary}");
+    assert!(s["shield_replaced"].as_u64().unwrap() > 0, "{summary}");
     for (topic, c) in s["inputs"].as_array().unwrap().iter().map(|c| (c["topic"].as_str().unwrap().to_string(), c)) {
         let refused: u64 = c["refused"].as_array().unwrap().iter().map(|r| r[1].as_u64().unwrap()).sum();
         assert_eq!(c["received"].as_u64().unwrap(), c["accepted"].as_u64().unwrap() + refused, "{topic}: {c}");

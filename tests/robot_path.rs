@@ -64,7 +64,7 @@ fn a_policy_drives_a_ros2_robot_over_rmw_zenohs_wire() {
     let r = robot.json("role", "robot");
     assert!(r["summary"]["stats"]["decisions"].as_u64().unwrap() > 100, "{r}");
     // It drove behind the shield (the default), and says how often it stepped in.
-    assert!(r["summary"]["shield_replaced"].as_u64().unwrap() <= r["summary"]["stats"]["decisions"].as_u64().unwrap(), "{r}");
+    assert!(r["summary"]["stats"]["shield_replaced"].as_u64().unwrap() <= r["summary"]["stats"]["decisions"].as_u64().unwrap(), "{r}");
 }
 
 /// The same path over navrl's own sensor and command keys (pose, velocity and the

@@ -55,8 +55,6 @@ pub struct RobotOptions {
 pub struct RobotSummary {
     pub stats: RobotStats,
     pub weights_installed: u64,
-    /// Decisions whose action the shield replaced (`robot.shield`).
-    pub shield_replaced: u64,
 }
 
 fn z(e: zenoh::Error) -> anyhow::Error {
@@ -169,8 +167,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: Robot
     let _ = stats_pub.put(encode(&Stats::Robot(stats.clone()))).await;
     drop(keep);
     let installed = installer.installed.load(Ordering::Relaxed);
-    let shield_replaced = counters.lock().shield_replaced;
-    Ok(RobotSummary { stats, weights_installed: installed, shield_replaced })
+    Ok(RobotSummary { stats, weights_installed: installed })
 }
 
 fn robot_stats(id: &str, health: &Health, counters: &PiMutex<RobotCounters>, installer: &Installer, shared: &Shared) -> RobotStats {
@@ -188,6 +185,7 @@ fn robot_stats(id: &str, health: &Health, counters: &PiMutex<RobotCounters>, ins
         policy_version: health.version.load(Ordering::Relaxed),
         decisions: c.decide_us.count(),
         commands: c.commands,
+        shield_replaced: c.shield_replaced,
         loop_p50_us: lp50,
         loop_p99_us: lp99,
         loop_max_us: lmax,

@@ -20,11 +20,12 @@ pub const MAGIC: [u8; 4] = *b"NVRL";
 /// 2: transition batches carry the worker's `floor`; replay stats carry refusals.
 /// 3: transition and sample batches carry each transition's `horizon` and `last_action` (n-step returns).
 /// 4: sample batches carry each item's `key` and `probability` (prioritised replay),
-///    and priority updates are a kind. Only the sample batch's body changed: every
-///    other kind is read at 3 as well, so replay logs and snapshots of 3 still load.
-pub const SCHEMA_VERSION: u16 = 4;
-/// The oldest schema whose bodies (other than a sample batch's) are still read.
-pub const OLDEST_SCHEMA: u16 = 3;
+///    and priority updates are a kind.
+/// 5: robot stats carry the shield's replaced actions.
+///
+/// A kind is read from the schema that last changed its body (`Kind::oldest_schema`),
+/// so replay logs and snapshots of 3 still load.
+pub const SCHEMA_VERSION: u16 = 5;
 pub const HEADER: usize = 8;
 
 
@@ -54,6 +55,16 @@ impl Kind {
             8 => Kind::Priorities,
             _ => return None,
         })
+    }
+
+    /// The oldest schema whose body of this kind is still read: the one that last
+    /// changed it.
+    pub fn oldest_schema(self) -> u16 {
+        match self {
+            Kind::SampleBatch | Kind::Priorities => 4,
+            Kind::Stats => 5,
+            Kind::Transitions | Kind::SampleRequest | Kind::Weights | Kind::SensorFrame | Kind::Command => 3,
+        }
     }
 
     pub fn name(self) -> &'static str {
@@ -151,7 +162,7 @@ pub fn peek_kind(bytes: &[u8]) -> Result<Kind, ProtoError> {
     }
     let v = u16::from_le_bytes([bytes[4], bytes[5]]);
     let kind = Kind::from_u8(bytes[6]);
-    let readable = v == SCHEMA_VERSION || (v >= OLDEST_SCHEMA && v < SCHEMA_VERSION && kind.is_some_and(|k| k != Kind::SampleBatch && k != Kind::Priorities));
+    let readable = v == SCHEMA_VERSION || (v < SCHEMA_VERSION && kind.is_some_and(|k| v >= k.oldest_schema()));
     if !readable {
         return Err(ProtoError::Version { got: v, want: SCHEMA_VERSION });
     }
@@ -242,16 +253,26 @@ mod tests {
         assert!(matches!(decode::<TransitionBatch>(&encode(&w), &D), Err(ProtoError::Invalid { field: "worker", .. })));
     }
 
-    /// Schema 4 changed only the sample batch: a transition batch of schema 3 (what an
-    /// older replay log holds) still loads, a sample batch of 3 does not.
+    /// Each kind is read from the schema that last changed its body: a transition
+    /// batch of schema 3 (what an older replay log holds) still loads, a sample batch
+    /// of 3 and robot stats of 4 do not.
     #[test]
-    fn schema_3_is_read_for_every_kind_but_the_sample_batch() {
+    fn a_kind_is_read_from_the_schema_that_last_changed_it() {
         let mut old = encode(&batch(3, 0));
-        old[4] = 3;
-        assert_eq!(decode::<TransitionBatch>(&old, &D).unwrap(), batch(3, 0));
+        for v in [3, 4] {
+            old[4] = v;
+            assert_eq!(decode::<TransitionBatch>(&old, &D).unwrap(), batch(3, 0), "schema {v}");
+        }
         let mut sample = encode(&SampleBatch { obs_dim: 4, act_dim: 2, ..Default::default() });
         sample[4] = 3;
-        assert!(matches!(decode::<SampleBatch>(&sample, &D), Err(ProtoError::Version { got: 3, want: 4 })));
+        assert!(matches!(decode::<SampleBatch>(&sample, &D), Err(ProtoError::Version { got: 3, want: 5 })));
+        sample[4] = 4;
+        assert!(decode::<SampleBatch>(&sample, &D).is_ok());
+        let stats = Stats::Robot(RobotStats { robot: "r1".into(), shield_replaced: 7, ..Default::default() });
+        let mut robot = encode(&stats);
+        assert_eq!(decode::<Stats>(&robot, &D).unwrap(), stats);
+        robot[4] = 4;
+        assert!(matches!(decode::<Stats>(&robot, &D), Err(ProtoError::Version { got: 4, want: 5 })));
         old[4] = 2;
         assert!(matches!(decode::<TransitionBatch>(&old, &D), Err(ProtoError::Version { got: 2, .. })));
     }
@@ -313,7 +334,9 @@ mod tests {
     fn each_kind_reserves_at_most_its_own_limit() {
         // A stats message whose `rejected` list claims 100,000 entries (a few MB, well
         // under the largest kind's limit): refused on the stats kind's own 1 MiB.
-        let mut s = b"NVRL\x03\x00\x05\x00".to_vec();
+        let mut s = MAGIC.to_vec();
+        s.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
+        s.extend_from_slice(&[Kind::Stats as u8, 0]);
         s.extend_from_slice(&0u32.to_le_bytes());
         s.extend_from_slice(&[0; 64]);
         s.extend_from_slice(&100_000u64.to_le_bytes());
@@ -334,7 +357,7 @@ mod tests {
         }
 
         #[test]
-        fn header_plus_random_body_never_panics(kind in 1u8..9, version in 3u8..5, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
+        fn header_plus_random_body_never_panics(kind in 1u8..9, version in 3u8..6, body in proptest::collection::vec(any::<u8>(), 0..4096)) {
             let mut data = b"NVRL".to_vec();
             data.extend([version, 0]);
             data.push(kind);

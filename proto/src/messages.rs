@@ -417,6 +417,8 @@ pub struct RobotStats {
     /// Decisions taken (one per scan) and commands published (including stops).
     pub decisions: u64,
     pub commands: u64,
+    /// Decisions whose action the safety shield replaced (`robot.shield`; 0 with it off).
+    pub shield_replaced: u64,
     /// Scan received to command published, over the recent decisions (us).
     pub loop_p50_us: f32,
     pub loop_p99_us: f32,

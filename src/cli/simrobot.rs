@@ -109,7 +109,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
     let name = if a.ros { "robot path (ROS 2)" } else { "robot path (navrl keys)" };
     println!("{} episodes through `navrl robot` in real time:\n\n{}", report.episodes.len(), Summary::table(&[(name, &sum)]));
     if let Some(r) = &report.robot {
-        println!("decision latency as the robot measured it: p50 {:.1} us, p99 {:.1} us, max {:.1} us; scan to command p50 {:.1} us, p99 {:.1} us; stops {:?}", r.decide_p50_us, r.decide_p99_us, r.decide_max_us, r.loop_p50_us, r.loop_p99_us, r.stops);
+        println!("decision latency as the robot measured it: p50 {:.1} us, p99 {:.1} us, max {:.1} us; scan to command p50 {:.1} us, p99 {:.1} us; stops {:?}; the shield replaced {} of {} actions", r.decide_p50_us, r.decide_p99_us, r.decide_max_us, r.loop_p50_us, r.loop_p99_us, r.stops, r.shield_replaced, r.decisions);
     }
     let deviation = navrl_sim::metrics::Stat::of(report.episodes.iter().map(|e| e.deviation_mean));
     println!("path deviation from the plan: mean {:.3} m, max {:.3} m", deviation.mean, report.episodes.iter().map(|e| e.deviation_max).fold(0.0f32, f32::max));

@@ -127,7 +127,7 @@ fn snapshot(run: &str, roles: &Roles) -> Value {
             ),
             Stats::Robot(r) => (
                 "robots",
-                json!({"id": id, "policy_version": r.policy_version, "decisions": r.decisions, "decisions_per_s": e.rate(0).map(|x| round(x, 1)), "loop_p50_us": r.loop_p50_us, "loop_p99_us": r.loop_p99_us, "decide_p99_us": r.decide_p99_us, "stops": r.stops.iter().cloned().collect::<BTreeMap<String, u64>>(), "weights_refused": r.weights_refused}),
+                json!({"id": id, "policy_version": r.policy_version, "decisions": r.decisions, "decisions_per_s": e.rate(0).map(|x| round(x, 1)), "loop_p50_us": r.loop_p50_us, "loop_p99_us": r.loop_p99_us, "decide_p99_us": r.decide_p99_us, "shield_replaced": r.shield_replaced, "stops": r.stops.iter().cloned().collect::<BTreeMap<String, u64>>(), "weights_refused": r.weights_refused}),
             ),
         };
         out[section].as_array_mut().unwrap().push(v);
@@ -191,10 +191,10 @@ fn draw(s: &Value, connected: &str) -> String {
     }
     let robots = rows(&s["robots"]);
     if !robots.is_empty() {
-        t += &format!("\nROBOTS  {:<10} {:>20} {:>12} {:>12} {:>10}  stops\n", "id", "version", "loop p50 us", "loop p99 us", "decisions/s");
+        t += &format!("\nROBOTS  {:<10} {:>20} {:>12} {:>12} {:>12} {:>10}  stops\n", "id", "version", "loop p50 us", "loop p99 us", "decisions/s", "shielded");
         for r in robots {
             let stops: Vec<String> = r["stops"].as_object().map(|m| m.iter().map(|(k, v)| format!("{k} {}", num(v))).collect()).unwrap_or_default();
-            t += &format!("        {:<10} {:>20} {:>12} {:>12} {:>10}  {}\n", num(&r["id"]), version(&r["policy_version"]), num(&r["loop_p50_us"]), num(&r["loop_p99_us"]), num(&r["decisions_per_s"]), if stops.is_empty() { "none".into() } else { stops.join(", ") });
+            t += &format!("        {:<10} {:>20} {:>12} {:>12} {:>12} {:>10}  {}\n", num(&r["id"]), version(&r["policy_version"]), num(&r["loop_p50_us"]), num(&r["loop_p99_us"]), num(&r["decisions_per_s"]), num(&r["shield_replaced"]), if stops.is_empty() { "none".into() } else { stops.join(", ") });
         }
     }
     t
@@ -287,4 +287,22 @@ async fn watch(a: StatusArgs) -> anyhow::Result<()> {
         anyhow::bail!("the session closed before the snapshot");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_robots_shield_count_is_in_the_snapshot_and_the_view() {
+        let mut roles = Roles::new();
+        let r = navrl_proto::RobotStats { robot: "r1".into(), policy_version: 3, decisions: 1200, shield_replaced: 17, ..Default::default() };
+        roles.entry(("robot".into(), "r1".into())).or_default().observe(Stats::Robot(r), Instant::now());
+        let snap = snapshot("default", &roles);
+        assert_eq!(snap["robots"][0]["shield_replaced"], 17, "{snap}");
+        let view = draw(&snap, "tcp/127.0.0.1:7447");
+        let row = view.lines().skip_while(|l| !l.starts_with("ROBOTS")).nth(1).expect("a robot row");
+        // id, version, loop p50, loop p99, decisions/s (one sample: no rate), shielded, stops.
+        assert_eq!(row.split_whitespace().collect::<Vec<_>>(), ["r1", "3", "0", "0", "-", "17", "none"], "{view}");
+    }
 }
