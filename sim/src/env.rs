@@ -458,6 +458,7 @@ impl Env {
         let r = sc.robot.radius;
         let old = self.robot;
         // On the scan the action was chosen on, before the step replaces it.
+        self.shield.cfg.unseen_speed = self.cfg.reward.braking_unseen_speed;
         let refused = self.cfg.reward.braking > 0.0 && !self.shield.passes((&self.scan).into(), old.v, old.w, &self.dynamics.robot, dt, a);
         let mut next = self.dynamics.robot.step(&old, a, dt);
         self.steps += 1;
@@ -781,6 +782,28 @@ mod tests {
         // Charged before the contact: the robot was still 10 cm or more from it.
         assert!(4.0 - 0.2 - with[first].1 > 0.1, "first charged at x = {}", with[first].1);
         assert!(charged(0.0).iter().all(|t| t.0 == 0.0));
+    }
+
+    /// With an unseen speed the check takes the circle to come closer while the robot
+    /// brakes, so the same drive is first charged farther from it.
+    #[test]
+    fn the_braking_cost_with_an_unseen_speed_charges_earlier() {
+        let first_charged = |unseen: f32| {
+            let reward = RewardConfig { braking: 1.0, braking_unseen_speed: unseen, ..RewardConfig::default() };
+            let mut e = Env::new(scenario(), EnvConfig { reward, ..EnvConfig::default() });
+            e.reset(0, 1);
+            for _ in 0..300 {
+                let x = e.robot().x;
+                let r = e.step([1.0, 0.0]);
+                if r.terms.braking > 0.0 {
+                    return x;
+                }
+                assert!(r.outcome.is_none(), "never charged before the end");
+            }
+            panic!("never charged");
+        };
+        let (still, moving) = (first_charged(0.0), first_charged(0.3));
+        assert!(moving < still - 0.05, "first charged at x = {moving} with 0.3 m/s, {still} with 0");
     }
 
     #[test]

@@ -12,7 +12,8 @@
 //! normalised action in [-1, 1]^2; c_t is the clearance of the robot's body (m).
 //! a_t is refused when the safety shield (`crate::shield`, its default settings) would
 //! replace it: braking from it would bring the body within 5 cm of a return of the scan
-//! the action was chosen on. Unlike the clearance term it tells actions apart in one
+//! the action was chosen on, a margin that grows by `braking_unseen_speed` times the
+//! time into the braking (0 by default: the returns are taken to stand still). Unlike the clearance term it tells actions apart in one
 //! state, which is what the critic needs to prefer the one that can still stop.
 
 use serde::{Deserialize, Serialize};
@@ -38,11 +39,14 @@ pub struct RewardConfig {
     /// departure from the paper (0 disables it, the paper's reward); the rollout
     /// charges it only from `rollout.braking_after` on (docs/training.md).
     pub braking: f32,
+    /// The braking check's `unseen_speed` (m/s): a return is taken to come closer at
+    /// this speed while the robot brakes, as a unit may. 0 by default (the shield's).
+    pub braking_unseen_speed: f32,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01, braking: 2.0 }
+        RewardConfig { progress: 1.0, arrival: 10.0, collision: -20.0, smooth: 0.05, clearance: 0.3, clearance_margin: 0.4, time: 0.01, braking: 2.0, braking_unseen_speed: 0.0 }
     }
 }
 

@@ -119,6 +119,10 @@ impl NavrlConfig {
         if !(k_b.is_finite() && k_b >= 0.0) {
             return Err(format!("`env.reward.braking` must be a finite cost >= 0, got {k_b}"));
         }
+        let u = self.env.reward.braking_unseen_speed;
+        if !(u.is_finite() && (0.0..=3.0).contains(&u)) {
+            return Err(format!("`env.reward.braking_unseen_speed` must be 0 to 3 m/s, got {u}"));
+        }
         self.rollout.randomise.validate().map_err(|e| format!("rollout.{e}"))?;
         self.rollout.curriculum.validate()?;
         if self.run.lockstep_cut_every == 0 {
@@ -275,6 +279,7 @@ mod tests {
             ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
             ("[env.reward]\nbraking = -1\n", "env.reward.braking"),
             ("[env.reward]\nbraking = nan\n", "env.reward.braking"),
+            ("[env.reward]\nbraking_unseen_speed = -0.1\n", "env.reward.braking_unseen_speed"),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

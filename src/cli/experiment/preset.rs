@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 24] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "default", "tiny"];
+const PRESETS: [&str; 25] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -259,6 +259,15 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             departure("lambda2-0.1", "twice the smoothness weight of eq. 13 (ddpg.lambda2 = 0.1, 0.05 by default)", |c| c.ddpg.lambda2 = 0.1),
             departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2),
+            dwa(),
+        ],
+        // Against the collisions with units, half of the default's: the braking check
+        // taking every return to come closer, at half and at all of the training units'
+        // mean speed, so that the cost charges driving at what may step into the path.
+        "foresight" => vec![
+            full(),
+            departure("unseen-0.15", "the braking cost's check takes every return to come closer at 0.15 m/s, half the training units' mean speed (env.reward.braking_unseen_speed = 0.15; 0 by default)", |c| c.env.reward.braking_unseen_speed = 0.15),
+            departure("unseen-0.3", "the braking cost's check takes every return to come closer at 0.3 m/s, the training units' mean speed (env.reward.braking_unseen_speed = 0.3; 0 by default)", |c| c.env.reward.braking_unseen_speed = 0.3),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
