@@ -100,12 +100,11 @@ impl Shield {
     /// them) for a robot moving at `(v, w)` that sees `scan` (centred on its body) and is
     /// driven every `dt` seconds. A non-finite action or velocity is braked.
     pub fn filter(&mut self, scan: Beams, v: f32, w: f32, limits: &RobotConfig, dt: f32, action: [f32; 2]) -> Verdict {
-        let (v, w) = (if v.is_finite() { v } else { 0.0 }, if w.is_finite() { w } else { 0.0 });
+        let ((v, w), action) = sanitise(v, w, action);
         let brake = [(-v / (limits.a_max * dt)).clamp(-1.0, 1.0), 0.0];
-        if !action.iter().all(|a| a.is_finite()) {
+        let Some(action) = action else {
             return Verdict { action: brake, replaced: true };
-        }
-        let action = action.map(|a| a.clamp(-1.0, 1.0));
+        };
         let bound = self.bound(scan, v, limits, dt);
         if self.clear(v, w, limits, dt, action, bound) {
             return Verdict { action, replaced: false };
@@ -127,12 +126,11 @@ impl Shield {
     /// Whether `filter` would let `action` through unchanged, without looking for a
     /// replacement: the one check, for a reward that charges what the shield refuses.
     pub fn passes(&mut self, scan: Beams, v: f32, w: f32, limits: &RobotConfig, dt: f32, action: [f32; 2]) -> bool {
-        let (v, w) = (if v.is_finite() { v } else { 0.0 }, if w.is_finite() { w } else { 0.0 });
-        if !action.iter().all(|a| a.is_finite()) {
+        let ((v, w), Some(action)) = sanitise(v, w, action) else {
             return false;
-        }
+        };
         let bound = self.bound(scan, v, limits, dt);
-        self.clear(v, w, limits, dt, action.map(|a| a.clamp(-1.0, 1.0)), bound)
+        self.clear(v, w, limits, dt, action, bound)
     }
 
     /// Gathers the returns within reach of this period's manoeuvre and the bound its
@@ -192,6 +190,13 @@ impl Shield {
         }
         true
     }
+}
+
+/// The velocities with a non-finite one taken as 0, and the action clamped to
+/// [-1, 1]^2, or None when it is not finite (the shield brakes).
+fn sanitise(v: f32, w: f32, action: [f32; 2]) -> ((f32, f32), Option<[f32; 2]>) {
+    let finite = |x: f32| if x.is_finite() { x } else { 0.0 };
+    ((finite(v), finite(w)), action.iter().all(|a| a.is_finite()).then(|| action.map(|a| a.clamp(-1.0, 1.0))))
 }
 
 /// Any controller behind a shield, counting what the shield replaced.
