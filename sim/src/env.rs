@@ -457,8 +457,8 @@ impl Env {
         let dt = self.dynamics.dt;
         let r = sc.robot.radius;
         let old = self.robot;
-        // On the scan the action was chosen on, before the step replaces it.
         self.shield.cfg.unseen_speed = self.cfg.reward.braking_unseen_speed;
+        // On the scan the action was chosen on, before the step replaces it.
         let refused = self.cfg.reward.braking > 0.0 && !self.shield.passes((&self.scan).into(), old.v, old.w, &self.dynamics.robot, dt, a);
         let mut next = self.dynamics.robot.step(&old, a, dt);
         self.steps += 1;
@@ -798,7 +798,7 @@ mod tests {
                 if r.terms.braking > 0.0 {
                     return x;
                 }
-                assert!(r.outcome.is_none(), "never charged before the end");
+                assert!(r.outcome.is_none(), "the drive ended before a step was charged");
             }
             panic!("never charged");
         };

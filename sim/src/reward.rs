@@ -13,8 +13,9 @@
 //! a_t is refused when the safety shield (`crate::shield`, its default settings) would
 //! replace it: braking from it would bring the body within 5 cm of a return of the scan
 //! the action was chosen on, a margin that grows by `braking_unseen_speed` times the
-//! time into the braking (0 by default: the returns are taken to stand still). Unlike the clearance term it tells actions apart in one
-//! state, which is what the critic needs to prefer the one that can still stop.
+//! time into the braking (0 by default: the returns are taken to stand still). Unlike
+//! the clearance term it tells actions apart in one state, which is what the critic
+//! needs to prefer the one that can still stop.
 
 use serde::{Deserialize, Serialize};
 
