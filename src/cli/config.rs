@@ -119,10 +119,9 @@ impl NavrlConfig {
         if !(k_b.is_finite() && k_b >= 0.0) {
             return Err(format!("`env.reward.braking` must be a finite cost >= 0, got {k_b}"));
         }
-        let u = self.env.reward.braking_unseen_speed;
-        if !(u.is_finite() && (0.0..=3.0).contains(&u)) {
-            return Err(format!("`env.reward.braking_unseen_speed` must be 0 to 3 m/s, got {u}"));
-        }
+        // The braking check is the shield's, so its range is the shield's own.
+        let check = navrl_sim::shield::ShieldConfig { unseen_speed: self.env.reward.braking_unseen_speed, ..Default::default() };
+        check.validate_as(|field| format!("`env.reward.braking_{field}`"))?;
         self.rollout.randomise.validate().map_err(|e| format!("rollout.{e}"))?;
         self.rollout.curriculum.validate()?;
         if self.run.lockstep_cut_every == 0 {
