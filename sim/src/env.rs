@@ -57,11 +57,15 @@ pub struct Randomise {
     /// Reverse limit (m/s), `[lo, hi]` with `hi <= 0`; `[0, 0]` trains without reverse,
     /// as `navrl robot` drives by default.
     pub v_min: Option<[f32; 2]>,
+    /// A factor on every moving unit's drawn speed, `[lo, hi]`, one draw per episode:
+    /// people walk faster than the generator's units, and a unit that closes faster
+    /// than the policy has seen is one it meets too late.
+    pub unit_speed: Option<[f32; 2]>,
 }
 
 impl Randomise {
     pub fn is_off(&self) -> bool {
-        self.control_period.is_none() && self.v_max.is_none() && self.v_min.is_none()
+        self.control_period.is_none() && self.v_max.is_none() && self.v_min.is_none() && self.unit_speed.is_none()
     }
 
     /// Ranges must be finite, ordered and positive.
@@ -83,6 +87,11 @@ impl Randomise {
                 return Err(format!("randomise.control_period = [{lo}, {hi}]: want within [0.01, 1] s"));
             }
         }
+        if let Some([lo, hi]) = self.unit_speed {
+            if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= 4.0) {
+                return Err(format!("randomise.unit_speed = [{lo}, {hi}]: want 0 <= lo <= hi <= 4 (a factor on the units' speeds)"));
+            }
+        }
         Ok(())
     }
 }
@@ -95,11 +104,13 @@ struct Dynamics {
     max_steps: u32,
     /// Scale of the per-step reward costs: dt over the scenario's control period.
     cost_scale: f32,
+    /// Factor on the units' drawn speeds.
+    unit_speed: f32,
 }
 
 impl Dynamics {
     fn of(sc: &Scenario) -> Dynamics {
-        Dynamics { dt: sc.control_period, robot: sc.robot.clone(), max_steps: sc.max_steps, cost_scale: 1.0 }
+        Dynamics { dt: sc.control_period, robot: sc.robot.clone(), max_steps: sc.max_steps, cost_scale: 1.0, unit_speed: 1.0 }
     }
 
     /// From its own stream of the episode's seed, so that the rest of the episode
@@ -122,6 +133,9 @@ impl Dynamics {
         // Drawn last, so that the draws above are those of a run without it.
         if let Some(v) = r.v_min {
             d.robot.v_min = span(v).min(d.robot.v_max - 0.05);
+        }
+        if let Some(f) = r.unit_speed {
+            d.unit_speed = span(f);
         }
         d
     }
@@ -360,7 +374,7 @@ impl Env {
         let world = &sc.world;
         let rng = &mut self.rng;
         let area = spec.area.map(|[a, b]| Rect::new(Vec2::new(a[0], a[1]), Vec2::new(b[0], b[1]))).unwrap_or(world.bounds);
-        let speed = spec.speed.draw(rng);
+        let speed = spec.speed.draw(rng) * self.dynamics.unit_speed;
         let heading = spec.heading.unwrap_or_else(|| rng.random_range(-std::f32::consts::PI..std::f32::consts::PI));
         let r = spec.shape.bounding_radius();
         let free = |p: Vec2| area.contains_disc(p, r) && world.clearance(p, r + 0.2) >= r + 0.05;
@@ -817,7 +831,7 @@ mod tests {
     #[test]
     fn randomised_dynamics_stay_in_range_and_keep_the_episode_time_limit() {
         let sc = scenario();
-        let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]), v_min: Some([0.0, 0.0]) };
+        let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]), v_min: Some([0.0, 0.0]), unit_speed: None };
         r.validate().unwrap();
         let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
         let mut plain = Env::new(sc.clone(), EnvConfig::default());
@@ -845,6 +859,36 @@ mod tests {
     }
 
     #[test]
+    fn a_unit_speed_factor_scales_every_unit_and_leaves_the_rest_of_the_episode() {
+        let wf = WorldFile::parse(
+            "bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n  - {shape: {type: disc, radius: 0.3}, start: [3, 2], speed: 0.3, behaviours: [{type: bounce}]}\n",
+            "t",
+        )
+        .unwrap();
+        let sc = Arc::new(Scenario::build(wf, std::path::Path::new("."), "t").unwrap());
+        let r = Randomise { unit_speed: Some([1.2, 2.0]), ..Randomise::default() };
+        r.validate().unwrap();
+        let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
+        let mut plain = Env::new(sc.clone(), EnvConfig::default());
+        let mut factors = vec![];
+        for seed in 0..40 {
+            e.reset(0, seed);
+            plain.reset(0, seed);
+            assert_eq!(plain.movers().len(), 2);
+            let k = e.movers()[0].speed / plain.movers()[0].speed;
+            for (m, p) in e.movers().iter().zip(plain.movers()) {
+                assert!((m.speed - k * p.speed).abs() < 1e-5, "seed {seed}: one factor for every unit");
+                assert_eq!((m.pos, m.heading), (p.pos, p.heading), "seed {seed}: the units start as without it");
+            }
+            assert!((1.2..=2.0).contains(&k), "seed {seed}: factor {k}");
+            assert_eq!((e.control_period(), e.robot_limits().v_max), (plain.control_period(), plain.robot_limits().v_max));
+            assert_eq!(e.robot().theta.to_bits(), plain.robot().theta.to_bits());
+            factors.push(k);
+        }
+        assert!(factors.iter().any(|&k| k < 1.4) && factors.iter().any(|&k| k > 1.8), "draws span the range: {factors:?}");
+    }
+
+    #[test]
     fn randomise_rejects_bad_ranges() {
         let none = Randomise::default();
         for r in [
@@ -854,6 +898,9 @@ mod tests {
             Randomise { control_period: Some([0.05, 5.0]), ..none.clone() },
             Randomise { v_min: Some([-0.2, 0.1]), ..none.clone() },
             Randomise { v_min: Some([0.0, -0.1]), ..none.clone() },
+            Randomise { unit_speed: Some([1.5, 1.0]), ..none.clone() },
+            Randomise { unit_speed: Some([-0.5, 1.0]), ..none.clone() },
+            Randomise { unit_speed: Some([1.0, f32::INFINITY]), ..none.clone() },
         ] {
             assert!(r.validate().is_err(), "{r:?}");
         }

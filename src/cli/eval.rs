@@ -76,7 +76,7 @@ impl EvalArgs {
     /// The settings that replace every scenario's own, as a fixed draw of `Randomise`.
     fn overrides(&self) -> anyhow::Result<navrl_sim::Randomise> {
         let fixed = |v: Option<f32>| v.map(|x| [x, x]);
-        let r = navrl_sim::Randomise { control_period: fixed(self.period), v_max: fixed(self.v_max), v_min: fixed(self.v_min) };
+        let r = navrl_sim::Randomise { control_period: fixed(self.period), v_max: fixed(self.v_max), v_min: fixed(self.v_min), unit_speed: None };
         r.validate().map_err(|e| anyhow::anyhow!("{}", e.replace("randomise.control_period", "--period").replace("randomise.v_max", "--v-max").replace("randomise.v_min", "--v-min")))?;
         Ok(r)
     }

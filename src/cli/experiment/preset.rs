@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 25] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "default", "tiny"];
+const PRESETS: [&str; 26] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -268,6 +268,14 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             departure("unseen-0.15", "the braking cost's check takes every return to come closer at 0.15 m/s, half the training units' mean speed (env.reward.braking_unseen_speed = 0.15; 0 by default)", |c| c.env.reward.braking_unseen_speed = 0.15),
             departure("unseen-0.3", "the braking cost's check takes every return to come closer at 0.3 m/s, the training units' mean speed (env.reward.braking_unseen_speed = 0.3; 0 by default)", |c| c.env.reward.braking_unseen_speed = 0.3),
+            dwa(),
+        ],
+        // Faster units in training only, instead of foresight in the cost: the check
+        // stays the shield's, so walls and boxes are not charged as if they moved.
+        "units" => vec![
+            full(),
+            departure("units-1.5", "training episodes' units walk at their drawn speed times a factor drawn from [1, 1.5] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.5])),
+            departure("units-2", "training episodes' units walk at their drawn speed times a factor drawn from [1, 2] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 2.0])),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
