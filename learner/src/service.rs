@@ -11,6 +11,7 @@
 
 use crate::core::{bundle_to_weights, LearnerCore};
 use crate::eval::evaluate_policy;
+use crate::select::{BestPolicy, Evaluated, Select, Selector};
 use anyhow::Context;
 use navrl_policy::{Arch, Bundle};
 use navrl_proto::cuts::Cuts;
@@ -46,6 +47,8 @@ pub struct LearnerConfig {
     pub eval_every_episodes: u64,
     /// Held-out test scenarios per evaluation (12 legs each).
     pub eval_scenarios: usize,
+    /// Which validated weights are kept as the run's best (`crate::select`).
+    pub select: Select,
     /// Checkpoint every this many updates (M); also on stop.
     pub checkpoint_every: u64,
     /// `ckpt-<updates>` files kept besides `latest`.
@@ -80,6 +83,7 @@ impl Default for LearnerConfig {
             eval_every_env_steps: 500_000,
             eval_every_episodes: 0,
             eval_scenarios: 20,
+            select: Select::Best,
             checkpoint_every: 20_000,
             checkpoint_keep: 3,
             max_updates: 0,
@@ -131,43 +135,6 @@ pub struct LearnerShared {
     pub rollbacks: AtomicU64,
     /// Items in the replay table, from its latest stats.
     pub replay_size: AtomicU64,
-}
-
-#[derive(Clone, Debug)]
-pub struct BestPolicy {
-    pub val: Summary,
-    pub version: u64,
-    pub updates: u64,
-    pub env_steps: u64,
-    pub bundle: Bundle,
-}
-
-impl BestPolicy {
-    fn beats(&self, s: &Summary) -> bool {
-        (s.success_rate, s.episode_return.mean) > (self.val.success_rate, self.val.episode_return.mean)
-    }
-
-    /// The file form: the policy, with its validation score and counters in metadata.
-    pub fn to_bundle(&self) -> Bundle {
-        let mut b = self.bundle.clone();
-        b.meta.insert("navrl.best.val".into(), serde_json::to_string(&self.val).expect("summaries serialise"));
-        b.meta.insert("navrl.best.at".into(), format!("{} {} {}", self.version, self.updates, self.env_steps));
-        b.seal();
-        b
-    }
-
-    /// Reads `best_policy.safetensors` back (None when absent or without its score).
-    pub fn load(path: &Path) -> anyhow::Result<Option<BestPolicy>> {
-        if !path.exists() {
-            return Ok(None);
-        }
-        let b = navrl_policy::weights::read_file(path)?;
-        let (Some(val), Some(at)) = (b.meta.get("navrl.best.val"), b.meta.get("navrl.best.at")) else { return Ok(None) };
-        let val: Summary = serde_json::from_str(val).with_context(|| format!("{}: navrl.best.val", path.display()))?;
-        let n: Vec<u64> = at.split(' ').filter_map(|x| x.parse().ok()).collect();
-        anyhow::ensure!(n.len() == 3, "{}: navrl.best.at `{at}` is not `version updates env_steps`", path.display());
-        Ok(Some(BestPolicy { val, version: n[0], updates: n[1], env_steps: n[2], bundle: b }))
-    }
 }
 
 pub struct LearnerIo {
@@ -585,6 +552,7 @@ fn update_loop(
     let train_columns = first_line(&train_csv).with_context(|| format!("reading {}", train_csv.display()))?.ends_with(",train_return");
     let mut tb = Board::open(&io.run_dir.join("tb"), &io.config_text);
     let mut gif: Option<std::thread::JoinHandle<()>> = None;
+    let mut selector = Selector::new(cfg.select);
     let mut tb_window = (Instant::now(), env_steps.load(Ordering::Relaxed));
     let mut acc = (0.0f64, 0.0f64, 0.0f64, 0u32);
     let mut next_eval = (env_steps.load(Ordering::Relaxed) / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
@@ -723,12 +691,13 @@ fn update_loop(
                 tb.scalars(steps, &[(&format!("{split}/success_rate"), sm.success_rate as f64), (&format!("{split}/collision_rate"), sm.collision_rate as f64), (&format!("{split}/timeout_rate"), sm.timeout_rate as f64), (&format!("{split}/spl"), sm.spl.mean as f64)]);
                 tracing::info!("{split} at {} env steps: success {:.1}% collision {:.1}% timeout {:.1}%", steps, 100.0 * row.summary.success_rate, 100.0 * row.summary.collision_rate, 100.0 * row.summary.timeout_rate);
                 if split == "val" {
+                    let e = Evaluated { version: core.version, updates: core.updates, env_steps: steps, bundle: core.policy_bundle(), policy: policy.clone() };
                     let mut best = io.shared.best.lock().unwrap();
-                    if best.as_ref().is_none_or(|b| b.beats(&row.summary)) {
-                        let b = BestPolicy { val: row.summary.clone(), version: core.version, updates: core.updates, env_steps: steps, bundle: core.policy_bundle() };
+                    if let Some((score, val, e)) = selector.offer(row.summary.clone(), e).filter(|(s, ..)| best.as_ref().is_none_or(|b| b.beats(*s))) {
+                        let b = BestPolicy::new(val, e, score);
                         write_atomic(&best_policy_path(&io.run_dir), &b.to_bundle().to_safetensors())?;
                         *best = Some(b);
-                        animate_best(&policy, io, &mut gif);
+                        animate_best(&e.policy, io, &mut gif);
                     }
                 } else {
                     *io.shared.last_eval.lock().unwrap() = Some(row);

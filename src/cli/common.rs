@@ -68,7 +68,7 @@ pub fn learner_parts(cfg: &super::config::NavrlConfig, run_dir: &std::path::Path
     } else { navrl_learner::core::LearnerCore::new(cfg.arch.clone(), cfg.ddpg.clone(), cfg.ppo.clone(), cfg.run.seed) };
     if resume {
         // The best policy so far, and its score: a resumed run keeps it unless it does better.
-        let best = navrl_learner::service::BestPolicy::load(&navrl_learner::service::best_policy_path(run_dir))?;
+        let best = navrl_learner::select::BestPolicy::load(&navrl_learner::service::best_policy_path(run_dir))?;
         if let Some(b) = &best {
             tracing::info!("learner: resumed with the best policy so far (validation success {:.1}% at {} updates)", 100.0 * b.val.success_rate, b.updates);
         }

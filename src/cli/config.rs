@@ -280,6 +280,7 @@ mod tests {
             ("[env.reward]\nbraking = nan\n", "env.reward.braking"),
             ("[env.reward]\nbraking_unseen_speed = -0.1\n", "env.reward.braking_unseen_speed"),
             ("[rollout.randomise]\nunit_speed = [2.0, 1.0]\n", "rollout.randomise.unit_speed"),
+            ("[learner]\nselect = \"worst\"\n", "select = \"worst\""),
         ] {
             let e = NavrlConfig::parse(text, "c.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.starts_with("c.toml"), "{key}: {e}");

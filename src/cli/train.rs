@@ -174,7 +174,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
 pub struct TrainOutcome {
     pub core: Option<LearnerCore>,
     /// The policy that did best on the validation split (None without evaluations).
-    pub best: Option<navrl_learner::service::BestPolicy>,
+    pub best: Option<navrl_learner::select::BestPolicy>,
     pub wall_s: f64,
     pub env_steps: u64,
     pub workers: Vec<navrl_worker::WorkerSummary>,
