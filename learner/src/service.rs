@@ -679,7 +679,9 @@ fn update_loop(
         if due && !(io.test_scenarios.is_empty() && io.val_scenarios.is_empty()) {
             next_eval = (steps / cfg.eval_every_env_steps.max(1)).saturating_add(1).saturating_mul(cfg.eval_every_env_steps.max(1));
             next_eval_ep = (episodes / every_ep.max(1)).saturating_add(1).saturating_mul(every_ep.max(1));
-            let policy = core.policy().context("exporting the policy for evaluation")?;
+            // One export serves the evaluation and, on validation, the selector.
+            let bundle = core.policy_bundle();
+            let policy = navrl_policy::Policy::from_bundle(&bundle, Some(&core.arch)).context("exporting the policy for evaluation")?;
             for (split, scenarios) in [("val", &io.val_scenarios), ("test", &io.test_scenarios)] {
                 if scenarios.is_empty() {
                     continue;
@@ -691,7 +693,7 @@ fn update_loop(
                 tb.scalars(steps, &[(&format!("{split}/success_rate"), sm.success_rate as f64), (&format!("{split}/collision_rate"), sm.collision_rate as f64), (&format!("{split}/timeout_rate"), sm.timeout_rate as f64), (&format!("{split}/spl"), sm.spl.mean as f64)]);
                 tracing::info!("{split} at {} env steps: success {:.1}% collision {:.1}% timeout {:.1}%", steps, 100.0 * row.summary.success_rate, 100.0 * row.summary.collision_rate, 100.0 * row.summary.timeout_rate);
                 if split == "val" {
-                    let e = Evaluated { version: core.version, updates: core.updates, env_steps: steps, bundle: core.policy_bundle(), policy: policy.clone() };
+                    let e = Evaluated { version: core.version, updates: core.updates, env_steps: steps, bundle: bundle.clone(), policy: policy.clone() };
                     let mut best = io.shared.best.lock().unwrap();
                     if let Some((score, val, e)) = selector.offer(row.summary.clone(), e).filter(|(s, ..)| best.as_ref().is_none_or(|b| b.beats(*s))) {
                         let b = BestPolicy::new(val, e, score);

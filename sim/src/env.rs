@@ -692,12 +692,17 @@ mod tests {
     use crate::scenario::WorldFile;
 
     fn scenario() -> Arc<Scenario> {
-        let wf = WorldFile::parse(
-            "bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nstatics:\n  - {type: circle, center: [5, 5], radius: 1}\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n",
-            "t",
-        )
-        .unwrap();
-        Arc::new(Scenario::build(wf, std::path::Path::new("."), "t").unwrap())
+        scenario_of("bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nstatics:\n  - {type: circle, center: [5, 5], radius: 1}\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n")
+    }
+
+    fn scenario_of(yaml: &str) -> Arc<Scenario> {
+        Arc::new(Scenario::build(WorldFile::parse(yaml, "t").unwrap(), std::path::Path::new("."), "t").unwrap())
+    }
+
+    /// An env drawing its dynamics by `r` (checked valid), and one on the scenario's own.
+    fn randomised_and_plain(sc: &Arc<Scenario>, r: Randomise) -> (Env, Env) {
+        r.validate().unwrap();
+        (Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() }), Env::new(sc.clone(), EnvConfig::default()))
     }
 
     #[test]
@@ -832,9 +837,7 @@ mod tests {
     fn randomised_dynamics_stay_in_range_and_keep_the_episode_time_limit() {
         let sc = scenario();
         let r = Randomise { control_period: Some([0.05, 0.1]), v_max: Some([0.6, 0.9]), v_min: Some([0.0, 0.0]), unit_speed: None };
-        r.validate().unwrap();
-        let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
-        let mut plain = Env::new(sc.clone(), EnvConfig::default());
+        let (mut e, mut plain) = randomised_and_plain(&sc, r);
         let mut dts = vec![];
         for seed in 0..50 {
             e.reset(0, seed);
@@ -860,16 +863,8 @@ mod tests {
 
     #[test]
     fn a_unit_speed_factor_scales_every_unit_and_leaves_the_rest_of_the_episode() {
-        let wf = WorldFile::parse(
-            "bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n  - {shape: {type: disc, radius: 0.3}, start: [3, 2], speed: 0.3, behaviours: [{type: bounce}]}\n",
-            "t",
-        )
-        .unwrap();
-        let sc = Arc::new(Scenario::build(wf, std::path::Path::new("."), "t").unwrap());
-        let r = Randomise { unit_speed: Some([1.2, 2.0]), ..Randomise::default() };
-        r.validate().unwrap();
-        let mut e = Env::new(sc.clone(), EnvConfig { randomise: r, ..EnvConfig::default() });
-        let mut plain = Env::new(sc.clone(), EnvConfig::default());
+        let sc = scenario_of("bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n  - {shape: {type: disc, radius: 0.3}, start: [3, 2], speed: 0.3, behaviours: [{type: bounce}]}\n");
+        let (mut e, mut plain) = randomised_and_plain(&sc, Randomise { unit_speed: Some([1.2, 2.0]), ..Randomise::default() });
         let mut factors = vec![];
         for seed in 0..40 {
             e.reset(0, seed);
