@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 26] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "default", "tiny"];
+const PRESETS: [&str; 27] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -275,7 +275,18 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "units" => vec![
             full(),
             departure("units-1.5", "training episodes' units walk at their drawn speed times a factor drawn from [1, 1.5] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.5])),
-            departure("units-2", "training episodes' units walk at their drawn speed times a factor drawn from [1, 2] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 2.0])),
+            units_2(),
+            dwa(),
+        ],
+        // Against the jitter that faster units added (0.367 against 0.309): four times
+        // eq. 13's smoothness weight, which took the braking cost's jitter below DWA's.
+        "units-smooth" => vec![
+            full(),
+            units_2(),
+            departure("units-2-lambda2-0.2", "units-2 with four times the smoothness weight of eq. 13 (rollout.randomise.unit_speed = [1, 2], ddpg.lambda2 = 0.2)", |c| {
+                c.rollout.randomise.unit_speed = Some([1.0, 2.0]);
+                c.ddpg.lambda2 = 0.2;
+            }),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
@@ -284,6 +295,11 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "tiny" => vec![full(), ddpg()],
         other => anyhow::bail!("unknown preset `{other}` ({})", PRESETS.join(", ")),
     })
+}
+
+/// Training units at up to twice their drawn speed: in units, and again in units-smooth.
+fn units_2() -> Row {
+    departure("units-2", "training episodes' units walk at their drawn speed times a factor drawn from [1, 2] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 2.0]))
 }
 
 /// Prioritised replay with the defaults of its other settings.
