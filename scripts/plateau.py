@@ -6,7 +6,9 @@ runs. Success, collisions, collisions with units, time-outs (percent) and jitter
 
     python3 scripts/plateau.py docs/results-frames [--after 3e6] [--runs-dir runs] [--exclude RUN ...] [--against full]
 """
-import argparse, csv, glob, math, os, statistics
+import argparse, csv, glob, os, statistics
+
+from tstats import welch_p
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("dir", help="an experiment's --out directory")
@@ -15,19 +17,6 @@ ap.add_argument("--runs-dir", default="runs", help="where the runs are, under di
 ap.add_argument("--exclude", nargs="+", action="extend", default=[], help="runs left out of the row means, e.g. frames-1-s2 (repeatable)")
 ap.add_argument("--against", help="a row to test the others against (Welch's t-test)")
 args = ap.parse_args()
-
-
-def welch_p(a, b):
-    """Welch's two-sided p; the t tail by numerical integration (no scipy here)."""
-    va, vb = statistics.variance(a) / len(a), statistics.variance(b) / len(b)
-    if va + vb == 0:
-        return float("nan")
-    t = abs(statistics.mean(a) - statistics.mean(b)) / math.sqrt(va + vb)
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
-    c = math.exp(math.lgamma((df + 1) / 2) - math.lgamma(df / 2)) / math.sqrt(df * math.pi)
-    n, hi = 200_000, t + 400.0
-    h = (hi - t) / n
-    return 2 * h * sum(c * (1 + (t + (i + 0.5) * h) ** 2 / df) ** (-(df + 1) / 2) for i in range(n))
 
 
 keys = ["success_rate", "collision_rate", "unit_collision_rate", "timeout_rate", "jitter"]

@@ -85,7 +85,8 @@ pub struct RolloutConfig {
     /// so a PPO worker waits for the first weights.
     pub warmup_steps: u64,
     pub pool: PoolConfig,
-    /// Training episodes' dynamics drawn from ranges (off by default, as in the paper).
+    /// Training episodes' dynamics drawn from ranges: by default only the units' speed,
+    /// times [1, 2] (`Randomise::off` is the paper's).
     pub randomise: Randomise,
     /// Training episodes start near the goal first (`CurriculumConfig::off`: the paper).
     pub curriculum: CurriculumConfig,

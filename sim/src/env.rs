@@ -37,15 +37,17 @@ pub struct EnvConfig {
 
 impl Default for EnvConfig {
     fn default() -> Self {
-        EnvConfig { reward: RewardConfig::default(), lookahead: 1.5, replan_offset: 2.0, record: false, randomise: Randomise::default() }
+        EnvConfig { reward: RewardConfig::default(), lookahead: 1.5, replan_offset: 2.0, record: false, randomise: Randomise::off() }
     }
 }
 
-/// Ranges drawn uniformly per episode in place of the scenario's values (none by
-/// default: the paper trains at one rate). A robot's control rate and speed limit are
-/// rarely the simulator's, and a policy trained at one control period drives a
-/// different system at another (a full action changes the velocity by `a_max * dt`).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+/// Ranges drawn uniformly per episode in place of the scenario's values. A robot's
+/// control rate and speed limit are rarely the simulator's, and a policy trained at one
+/// control period drives a different system at another (a full action changes the
+/// velocity by `a_max * dt`). `Default` is training's (`unit_speed` [1, 2], the rest
+/// the scenario's), so that a partial `[rollout.randomise]` table keeps it;
+/// `off` is evaluation's and the paper's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Randomise {
     /// Control period (s), `[lo, hi]`. The episode's time limit stays the scenario's
@@ -59,11 +61,23 @@ pub struct Randomise {
     pub v_min: Option<[f32; 2]>,
     /// A factor on every moving unit's drawn speed, `[lo, hi]`, one draw per episode:
     /// people walk faster than the generator's units, and a unit that closes faster
-    /// than the policy has seen is one it meets too late.
+    /// than the policy has seen is one it meets too late. `[1, 1]` is the same
+    /// episode as `None` (the factor is drawn last), and is how a file writes it off.
     pub unit_speed: Option<[f32; 2]>,
 }
 
+impl Default for Randomise {
+    fn default() -> Self {
+        Randomise { unit_speed: Some([1.0, 2.0]), ..Randomise::off() }
+    }
+}
+
 impl Randomise {
+    /// Every episode as its scenario gives it.
+    pub const fn off() -> Self {
+        Randomise { control_period: None, v_max: None, v_min: None, unit_speed: None }
+    }
+
     pub fn is_off(&self) -> bool {
         self.control_period.is_none() && self.v_max.is_none() && self.v_min.is_none() && self.unit_speed.is_none()
     }
@@ -861,10 +875,34 @@ mod tests {
         assert_eq!(plain.control_period(), sc.control_period);
     }
 
+    /// `[1, 1]` is how a config file turns the training default off, so it must be the
+    /// plain episode to the bit, units' paths included.
+    #[test]
+    fn a_unit_speed_of_one_is_the_plain_episode() {
+        let sc = scenario_of("bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n");
+        let (mut e, mut plain) = randomised_and_plain(&sc, Randomise { unit_speed: Some([1.0, 1.0]), ..Randomise::off() });
+        for seed in 0..10 {
+            e.reset(0, seed);
+            plain.reset(0, seed);
+            for t in 0..50 {
+                let a = [(t as f32 * 0.3).sin(), (t as f32 * 0.2).cos()];
+                let (r, p) = (e.step(a), plain.step(a));
+                assert_eq!((r.reward.to_bits(), r.outcome), (p.reward.to_bits(), p.outcome), "seed {seed} step {t}");
+                let (m, q) = (&e.movers()[0], &plain.movers()[0]);
+                assert_eq!((m.pos, m.speed.to_bits()), (q.pos, q.speed.to_bits()), "seed {seed} step {t}");
+                assert_eq!(e.robot().x.to_bits(), plain.robot().x.to_bits());
+                if p.outcome.is_some() {
+                    break;
+                }
+            }
+        }
+        assert!(Randomise::off().is_off() && !Randomise::default().is_off(), "training's default draws the units' speed; off is off");
+    }
+
     #[test]
     fn a_unit_speed_factor_scales_every_unit_and_leaves_the_rest_of_the_episode() {
         let sc = scenario_of("bounds: [[0, 0], [10, 10]]\nstart: [1, 5, 0]\ngoals: [[9, 5]]\nmovers:\n  - {shape: {type: disc, radius: 0.3}, start: [7, 8], speed: [0.2, 0.4], behaviours: [{type: wander, turn_std: 1.0}]}\n  - {shape: {type: disc, radius: 0.3}, start: [3, 2], speed: 0.3, behaviours: [{type: bounce}]}\n");
-        let (mut e, mut plain) = randomised_and_plain(&sc, Randomise { unit_speed: Some([1.2, 2.0]), ..Randomise::default() });
+        let (mut e, mut plain) = randomised_and_plain(&sc, Randomise { unit_speed: Some([1.2, 2.0]), ..Randomise::off() });
         let mut factors = vec![];
         for seed in 0..40 {
             e.reset(0, seed);
@@ -885,7 +923,7 @@ mod tests {
 
     #[test]
     fn randomise_rejects_bad_ranges() {
-        let none = Randomise::default();
+        let none = Randomise::off();
         for r in [
             Randomise { control_period: Some([0.1, 0.05]), ..none.clone() },
             Randomise { control_period: Some([0.0, 0.1]), ..none.clone() },

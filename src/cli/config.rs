@@ -193,14 +193,16 @@ fn read(path: &Path) -> anyhow::Result<String> {
 
 /// The keys whose default changed after they were added, with their first default
 /// (in the comment: the commit that changed it, and to what).
-fn first_defaults() -> [(&'static str, &'static str, toml::Value); 5] {
-    use toml::Value::{Float, Integer};
+fn first_defaults() -> [(&'static str, &'static str, toml::Value); 6] {
+    use toml::Value::{Array, Float, Integer};
     [
         ("ddpg", "n_step", Integer(1)),                      // 17b3b6a: 3
         ("rollout.curriculum", "start_within", Float(0.0)), // 3c840e1: 1 m
         ("rollout.curriculum", "steps", Integer(0)),        // 3c840e1: 1,000,000
         ("env.reward", "braking", Float(0.0)),              // 8144ff7: 2
         ("rollout", "braking_after", Integer(0)),           // 8144ff7: 1,000,000
+        // None, which TOML cannot write; [1, 1] is the same episode.
+        ("rollout.randomise", "unit_speed", Array(vec![Float(1.0), Float(1.0)])), // with docs/results-units-smooth: [1, 2]
     ]
 }
 
@@ -241,12 +243,25 @@ mod tests {
         let c = NavrlConfig::parse_written(old, "config.toml").unwrap();
         assert_eq!((c.ddpg.n_step, c.rollout.curriculum.clone(), c.env.reward.braking, c.rollout.braking_after), (1, navrl_worker::rollout::CurriculumConfig::off(), 0.0, 0));
         assert_eq!((c.run.name.as_str(), c.ddpg.gamma, c.rollout.envs), ("old", 0.99, RolloutConfig::default().envs), "the rest as written or today's");
+        assert_eq!(c.rollout.randomise.unit_speed, Some([1.0, 1.0]), "the units at their drawn speed, as before the factor");
         let today = NavrlConfig::parse(old, "mine.toml").unwrap();
-        assert_eq!((today.ddpg.n_step, today.env.reward.braking), (3, 2.0));
+        assert_eq!((today.ddpg.n_step, today.env.reward.braking, today.rollout.randomise.unit_speed), (3, 2.0, Some([1.0, 2.0])));
         let full = NavrlConfig::default();
         assert_eq!(NavrlConfig::parse_written(&full.to_toml(), "config.toml").unwrap(), full, "a complete config is read as written");
         let e = NavrlConfig::parse_written("[ddpg]\nn_step = \"x\"\n", "config.toml").unwrap_err().to_string();
         assert!(e.contains("config.toml") && e.contains("n_step"), "{e}");
+    }
+
+    /// A table that sets one of its keys keeps today's default for the others, here
+    /// training's unit-speed factor, which `Randomise::off` would drop.
+    #[test]
+    fn a_partial_randomise_table_keeps_the_unit_speed_default() {
+        let c = NavrlConfig::parse("[rollout.randomise]\nv_max = [0.7, 1.0]\n", "mine.toml").unwrap();
+        assert_eq!((c.rollout.randomise.v_max, c.rollout.randomise.unit_speed), (Some([0.7, 1.0]), Some([1.0, 2.0])));
+        let off = NavrlConfig::parse("[rollout.randomise]\nunit_speed = [1.0, 1.0]\n", "mine.toml").unwrap();
+        assert_eq!(off.rollout.randomise.unit_speed, Some([1.0, 1.0]));
+        let written = NavrlConfig::parse_written(&c.to_toml(), "config.toml").unwrap();
+        assert_eq!(written, c, "a written config keeps its factor");
     }
 
     #[test]

@@ -36,7 +36,7 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m, a braking cost of 2 from the curriculum's end)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m, a braking cost of 2 from the curriculum's end, training units at up to twice their drawn speed)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
 /// The paper's replay table (Table 4), a tenth of navrl's.
@@ -108,6 +108,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             one_step(),
             no_curriculum(),
             no_braking(),
+            no_units(),
             departure("single-critic", "one critic, no target smoothing (ddpg.twin_critic = false, target_noise = 0)", |c| {
                 c.ddpg.twin_critic = false;
                 c.ddpg.target_noise = 0.0;
@@ -271,22 +272,22 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             dwa(),
         ],
         // Faster units in training only, instead of foresight in the cost: the check
-        // stays the shield's, so walls and boxes are not charged as if they moved.
+        // stays the shield's, so walls and boxes are not charged as if they moved. The
+        // default since docs/results-units-smooth; docs/results-units ran this preset's
+        // `units-1.5` and `units-2` against a default without the factor.
         "units" => vec![
             full(),
-            departure("units-1.5", "training episodes' units walk at their drawn speed times a factor drawn from [1, 1.5] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.5])),
-            units_2(),
+            no_units(),
+            departure("units-1.5", "training episodes' units walk at their drawn speed times a factor drawn from [1, 1.5] per episode (rollout.randomise.unit_speed; [1, 2] by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.5])),
             dwa(),
         ],
-        // Against the jitter that faster units added (0.367 against 0.309): four times
-        // eq. 13's smoothness weight, which took the braking cost's jitter below DWA's.
+        // Against the jitter that faster units added: four times eq. 13's smoothness
+        // weight, which took the braking cost's jitter below DWA's. docs/results-units-smooth
+        // ran it as `units-2-lambda2-0.2` beside `units-2` and a default without the factor.
         "units-smooth" => vec![
             full(),
-            units_2(),
-            departure("units-2-lambda2-0.2", "units-2 with four times the smoothness weight of eq. 13 (rollout.randomise.unit_speed = [1, 2], ddpg.lambda2 = 0.2)", |c| {
-                c.rollout.randomise.unit_speed = Some([1.0, 2.0]);
-                c.ddpg.lambda2 = 0.2;
-            }),
+            no_units(),
+            departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
@@ -297,9 +298,10 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     })
 }
 
-/// Training units at up to twice their drawn speed: in units, and again in units-smooth.
-fn units_2() -> Row {
-    departure("units-2", "training episodes' units walk at their drawn speed times a factor drawn from [1, 2] per episode (rollout.randomise.unit_speed; off by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 2.0]))
+/// The units at the speed the scenario draws, as the paper's (the default before
+/// docs/results-units-smooth).
+fn no_units() -> Row {
+    departure("no-units", "training units at their drawn speed, as the paper's (rollout.randomise.unit_speed = [1, 1]; [1, 2] by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.0]))
 }
 
 /// Prioritised replay with the defaults of its other settings.
