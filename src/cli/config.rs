@@ -201,7 +201,7 @@ fn first_defaults() -> [(&'static str, &'static str, toml::Value); 6] {
         ("rollout.curriculum", "steps", Integer(0)),        // 3c840e1: 1,000,000
         ("env.reward", "braking", Float(0.0)),              // 8144ff7: 2
         ("rollout", "braking_after", Integer(0)),           // 8144ff7: 1,000,000
-        // None, which TOML cannot write; [1, 1] is the same episode.
+        // Its first default was None, which TOML cannot write; [1, 1] gives the same episodes.
         ("rollout.randomise", "unit_speed", Array(vec![Float(1.0), Float(1.0)])), // with docs/results-units-smooth: [1, 2]
     ]
 }
