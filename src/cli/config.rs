@@ -258,6 +258,7 @@ mod tests {
     fn a_partial_randomise_table_keeps_the_unit_speed_default() {
         let c = NavrlConfig::parse("[rollout.randomise]\nv_max = [0.7, 1.0]\n", "mine.toml").unwrap();
         assert_eq!((c.rollout.randomise.v_max, c.rollout.randomise.unit_speed), (Some([0.7, 1.0]), Some([1.0, 2.0])));
+        assert_eq!(c.env.randomise, navrl_sim::Randomise::off(), "evaluation's environments keep the scenarios' own speeds");
         let off = NavrlConfig::parse("[rollout.randomise]\nunit_speed = [1.0, 1.0]\n", "mine.toml").unwrap();
         assert_eq!(off.rollout.randomise.unit_speed, Some([1.0, 1.0]));
         let written = NavrlConfig::parse_written(&c.to_toml(), "config.toml").unwrap();

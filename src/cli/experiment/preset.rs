@@ -259,7 +259,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "smoothing" => vec![
             full(),
             departure("lambda2-0.1", "twice the smoothness weight of eq. 13 (ddpg.lambda2 = 0.1, 0.05 by default)", |c| c.ddpg.lambda2 = 0.1),
-            departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2),
+            lambda2_02(),
             dwa(),
         ],
         // Against the collisions with units, half of the default's: the braking check
@@ -287,7 +287,7 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         "units-smooth" => vec![
             full(),
             no_units(),
-            departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2),
+            lambda2_02(),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
@@ -302,6 +302,11 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
 /// docs/results-units-smooth).
 fn no_units() -> Row {
     departure("no-units", "training units at their drawn speed, as the paper's (rollout.randomise.unit_speed = [1, 1]; [1, 2] by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.0]))
+}
+
+/// Four times eq. 13's smoothness weight: in smoothing, and again in units-smooth.
+fn lambda2_02() -> Row {
+    departure("lambda2-0.2", "four times the smoothness weight of eq. 13 (ddpg.lambda2 = 0.2, 0.05 by default)", |c| c.ddpg.lambda2 = 0.2)
 }
 
 /// Prioritised replay with the defaults of its other settings.
