@@ -890,7 +890,7 @@ mod tests {
                 assert_eq!((r.reward.to_bits(), r.outcome), (p.reward.to_bits(), p.outcome), "seed {seed} step {t}");
                 let (m, q) = (&e.movers()[0], &plain.movers()[0]);
                 assert_eq!((m.pos, m.speed.to_bits()), (q.pos, q.speed.to_bits()), "seed {seed} step {t}");
-                assert_eq!(e.robot().x.to_bits(), plain.robot().x.to_bits());
+                assert_eq!(e.robot(), plain.robot(), "seed {seed} step {t}: the robot's pose and velocity");
                 if p.outcome.is_some() {
                     break;
                 }
