@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 27] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "default", "tiny"];
+const PRESETS: [&str; 28] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -288,6 +288,15 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             no_units(),
             lambda2_02(),
+            dwa(),
+        ],
+        // Against the same jitter through the reward instead of the actor's loss: the
+        // reward's action-change term is the jitter's own measure, so it charges what the
+        // figure counts, where lambda2 = 0.2 bent the paths (docs/results-units-smooth).
+        "reward-smooth" => vec![
+            full(),
+            departure("smooth-0.2", "four times the reward's action-change cost (env.reward.smooth = 0.2 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.2),
+            departure("smooth-0.5", "ten times the reward's action-change cost (env.reward.smooth = 0.5 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.5),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
