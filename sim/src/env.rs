@@ -79,7 +79,7 @@ impl Randomise {
     }
 
     pub fn is_off(&self) -> bool {
-        self.control_period.is_none() && self.v_max.is_none() && self.v_min.is_none() && self.unit_speed.is_none()
+        *self == Self::off()
     }
 
     /// Ranges must be finite, ordered and positive.
