@@ -128,6 +128,19 @@ fn train_tiny_then_eval_and_resume() {
     assert_eq!(stopped["updates"].as_u64().unwrap(), 400, "{stopped}");
 }
 
+/// `sim render` and `bench sim` take what `navrl eval --world` takes: a ROS map_server
+/// YAML alone, not only a world file.
+#[test]
+fn render_and_bench_sim_take_a_ros_map_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let map = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/maps/tb3_sandbox.yaml");
+    let ep = dir.path().join("tb3");
+    run_ok(&["sim", "render", "--world", map, "--leg", "1", "--out", ep.to_str().unwrap()]);
+    assert!(ep.with_extension("png").exists() && ep.with_extension("svg").exists());
+    let j = last_json(&run_ok(&["bench", "sim", "--world", map, "--seconds", "0.3", "--json"]));
+    assert!(j["steps_per_s"].as_f64().unwrap() > 0.0, "{j}");
+}
+
 #[test]
 fn an_episode_budget_stops_training_and_paces_validation() {
     let dir = tempfile::tempdir().unwrap();

@@ -26,7 +26,7 @@ enum What {
     },
     /// Renders one episode of a non-learning controller to SVG and PNG (and a GIF).
     Render {
-        /// World file; a generated scenario of `--split` when absent.
+        /// World file, or a ROS map_server YAML alone (its legs as `navrl eval --world` draws them); a generated scenario of `--split` when absent.
         #[arg(long)]
         world: Option<PathBuf>,
         #[arg(long, default_value = "test")]
@@ -100,7 +100,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         }
         What::Render { world, split, index, leg, controller, weights, out, animate } => {
             let sc = match world {
-                Some(p) => navrl_sim::Scenario::load(&p)?,
+                Some(p) => navrl_sim::Scenario::load_any(&p)?,
                 None => navrl_sim::scenario::generate(parse_split(&split)?, index)?,
             };
             let mut ctrl: Box<dyn Controller> = match &weights {

@@ -14,7 +14,7 @@ use std::time::Duration;
 
 #[derive(Args)]
 pub struct SimRobotArgs {
-    /// World files to drive (repeatable); every leg, `--rounds` times.
+    /// World files, or ROS map_server YAMLs alone, to drive (repeatable); every leg, `--rounds` times.
     #[arg(long)]
     pub world: Vec<PathBuf>,
     /// The field test of section 4.4: the 52 m route at 20 Hz.
@@ -83,7 +83,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
         scenarios.push(Arc::new(navrl_sim::scenario::field::field_scenario()?));
     }
     for w in &a.world {
-        scenarios.push(Arc::new(navrl_sim::Scenario::load(w)?));
+        scenarios.push(Arc::new(navrl_sim::Scenario::load_any(w)?));
     }
     if scenarios.is_empty() {
         anyhow::bail!("nothing to drive: give --world FILE or --field");
