@@ -22,7 +22,10 @@ for f in sorted(glob.glob(os.path.join(args.dir, "runs", f"{args.row}-s*", "eval
         print(f"{f}: no validation within {args.seconds:.0f} s")
         continue
     best = max(val, key=lambda r: (float(r["success_rate"]), float(r["return"])))
-    test = next(r for r in rows if r["split"] == "test" and r["env_steps"] == best["env_steps"])
+    test = next((r for r in rows if r["split"] == "test" and r["env_steps"] == best["env_steps"]), None)
+    if test is None:
+        print(f"{f}: no test evaluation at the best validation's {best['env_steps']} steps")
+        continue
     run = os.path.basename(os.path.dirname(f))
     print(f"{run}: validation {100 * float(best['success_rate']):.1f} at {int(best['env_steps'])} steps ({float(best['wall_s']):.0f} s); test success {100 * float(test['success_rate']):.1f}, collisions {100 * float(test['collision_rate']):.1f}, jitter {float(test['jitter']):.3f}")
     picked.append(100 * float(test["success_rate"]))

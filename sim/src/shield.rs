@@ -364,7 +364,7 @@ mod tests {
     #[test]
     fn a_shielded_straight_line_never_hits_the_maze_that_stops_it_unshielded() {
         // The maze has no units: every contact would be the shield's failure.
-        let sc = Arc::new(Scenario::load_any(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../worlds/suite/maze.yaml"))).unwrap());
+        let sc = Arc::new(Scenario::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../worlds/suite/maze.yaml"))).unwrap());
         let cfg = EnvConfig::default();
         let bare = evaluate(std::slice::from_ref(&sc), &mut StraightToGoal, &cfg);
         let mut shielded = Shielded::new(Box::new(StraightToGoal), ShieldConfig::default());

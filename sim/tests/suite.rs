@@ -13,7 +13,7 @@ fn worlds() -> Vec<PathBuf> {
 
 fn load(name: &str) -> Scenario {
     let p = worlds().into_iter().find(|p| p.file_stem().unwrap() == name).unwrap_or_else(|| panic!("no world {name}"));
-    Scenario::load_any(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    Scenario::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 #[test]
@@ -21,7 +21,7 @@ fn every_suite_world_loads_with_reachable_legs() {
     let all = worlds();
     assert_eq!(all.len(), 8, "five drawn worlds and nav2's three maps: {all:?}");
     for p in &all {
-        let s = Scenario::load_any(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        let s = Scenario::load(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
         assert!(s.legs.len() >= 2, "{}", p.display());
         assert!(s.legs.iter().all(|l| l.shortest > 2.0 && l.guide.points.len() >= 2), "{}", p.display());
     }

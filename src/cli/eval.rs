@@ -247,7 +247,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         sets.push(LegSet { name: split.name().into(), scenarios: split_scenarios(split, a.scenarios)? });
     }
     for w in &a.world {
-        let sc = Scenario::load_any(w).with_context(|| format!("loading world {}", w.display()))?;
+        let sc = Scenario::load(w).with_context(|| format!("loading world {}", w.display()))?;
         sets.push(LegSet { name: sc.name.clone(), scenarios: vec![Arc::new(sc)] });
     }
     anyhow::ensure!(!sets.is_empty() || a.field, "no legs: give --split, --world or --field");

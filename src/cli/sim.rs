@@ -100,7 +100,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         }
         What::Render { world, split, index, leg, controller, weights, out, animate } => {
             let sc = match world {
-                Some(p) => navrl_sim::Scenario::load_any(&p)?,
+                Some(p) => navrl_sim::Scenario::load(&p)?,
                 None => navrl_sim::scenario::generate(parse_split(&split)?, index)?,
             };
             let mut ctrl: Box<dyn Controller> = match &weights {

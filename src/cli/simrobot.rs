@@ -83,7 +83,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
         scenarios.push(Arc::new(navrl_sim::scenario::field::field_scenario()?));
     }
     for w in &a.world {
-        scenarios.push(Arc::new(navrl_sim::Scenario::load_any(w)?));
+        scenarios.push(Arc::new(navrl_sim::Scenario::load(w)?));
     }
     if scenarios.is_empty() {
         anyhow::bail!("nothing to drive: give --world FILE or --field");

@@ -31,7 +31,7 @@ use crate::robot::RobotConfig;
 use crate::rosmap::OccupancyMap;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// The most cells the planner's grid may have (about 410 m x 410 m at its 0.1 m): the
 /// grid and every search over it scale with the area, so a mistyped bound must be an
@@ -119,13 +119,6 @@ pub struct Resolved {
 }
 
 impl WorldFile {
-    /// Reads and validates a world file.
-    pub fn load(path: &Path) -> Result<(WorldFile, PathBuf)> {
-        let text = crate::error::read_text(path, crate::error::MAX_YAML)?;
-        let wf = WorldFile::parse(&text, &path.display().to_string())?;
-        Ok((wf, path.parent().unwrap_or(Path::new(".")).to_path_buf()))
-    }
-
     pub fn parse(text: &str, name: &str) -> Result<WorldFile> {
         let wf: WorldFile = serde_yaml_ng::from_str(text).map_err(|e| SimError::Parse { path: name.into(), reason: e.to_string() })?;
         wf.validate(name)?;

@@ -53,19 +53,16 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Loads a world file from disk.
+    /// A world file, or a map_server map on its own (`mapworld`): every `--world`
+    /// takes both, so there is no loader of world files alone to pick by mistake.
     pub fn load(path: &FsPath) -> Result<Scenario> {
-        let (wf, dir) = WorldFile::load(path)?;
-        Scenario::build(wf, &dir, &path.display().to_string())
-    }
-
-    /// A world file, or a map_server map on its own (`mapworld`).
-    pub fn load_any(path: &FsPath) -> Result<Scenario> {
         let text = crate::error::read_text(path, 1 << 20)?;
         if mapworld::is_ros_map(&text) {
             return mapworld::map_scenario(path);
         }
-        Scenario::load(path)
+        let name = path.display().to_string();
+        let wf = WorldFile::parse(&text, &name)?;
+        Scenario::build(wf, path.parent().unwrap_or(FsPath::new(".")), &name)
     }
 
     /// Builds a scenario, resolving maps relative to `dir`. Fails, naming the leg, if

@@ -26,7 +26,7 @@ pub struct SimBench {
 pub fn run(b: SimBench) -> Result<()> {
     use rand::{RngExt, SeedableRng};
     let (sc, name) = match &b.world {
-        Some(p) => (Scenario::load_any(p).with_context(|| format!("loading world {}", p.display()))?, p.display().to_string()),
+        Some(p) => (Scenario::load(p).with_context(|| format!("loading world {}", p.display()))?, p.display().to_string()),
         None => (navrl_sim::scenario::generate(navrl_sim::Split::Test, 0)?, "generated 20x20 training world (test-0)".into()),
     };
     let sc = Arc::new(sc);
