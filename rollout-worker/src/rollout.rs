@@ -7,6 +7,7 @@ use navrl_policy::obs::{raw_state, FrameStack, ObsConfig, ObsInput, ScanView};
 use navrl_policy::{Arch, Policy};
 use navrl_proto::TransitionBatch;
 use navrl_sim::batch::{BatchEnv, BatchEnvCut, EpisodeSource, PoolCut, ScenarioPool, StartDistance};
+use navrl_sim::scenario::generator::GenConfig;
 use navrl_sim::{Env, EnvConfig, EpisodeMetrics, Randomise, Split};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -23,11 +24,14 @@ pub struct PoolConfig {
     pub capacity: usize,
     /// A new layout every this many episodes.
     pub grow_every: u32,
+    /// Lattices of pillars with gaps of 0.65-1.0 m in each training layout, in place
+    /// of as many clutter pieces (a departure; 0: the paper's scene kinds).
+    pub pillar_grids: u8,
 }
 
 impl Default for PoolConfig {
     fn default() -> Self {
-        PoolConfig { initial: 8, capacity: 512, grow_every: 25 }
+        PoolConfig { initial: 8, capacity: 512, grow_every: 25, pillar_grids: 0 }
     }
 }
 
@@ -212,7 +216,8 @@ impl Rollout {
     #[allow(clippy::too_many_arguments)]
     pub fn new(cfg: RolloutConfig, mut env: EnvConfig, arch: &Arch, worker: &str, epoch: u64, seed: u64, stream: u64, streams: u64) -> navrl_sim::error::Result<Rollout> {
         let p = &cfg.pool;
-        let pool = ScenarioPool::new(Split::Train, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
+        let gen = GenConfig { pillar_grids: p.pillar_grids, ..GenConfig::default() };
+        let pool = ScenarioPool::new(Split::Train, gen, seed, stream, streams, p.initial, p.capacity, p.grow_every)?;
         let m = cfg.envs.max(1);
         env.randomise = cfg.randomise.clone();
         let braking = env.reward.braking;
@@ -534,7 +539,7 @@ mod tests {
     fn batches_are_consistent_across_warmup_and_switches() {
         for variant in [Variant::Ppo, Variant::Full] {
             let arch = small(variant);
-            let cfg = RolloutConfig { envs: 3, warmup_steps: 6, pool: PoolConfig { initial: 1, capacity: 1, grow_every: 1000 }, ..Default::default() };
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 6, pool: PoolConfig { initial: 1, capacity: 1, grow_every: 1000, ..Default::default() }, ..Default::default() };
             let mut r = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
             let mut b = r.empty_batch();
             if variant.is_ppo() {
@@ -627,7 +632,7 @@ mod tests {
             let arch = small(variant);
             // A pool that grows and replaces layouts, episodes that end and restart.
             let returns = Returns { n_step, gamma: 0.9 };
-            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns, curriculum, ..Default::default() };
+            let cfg = RolloutConfig { envs: 3, warmup_steps: 20, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2, ..Default::default() }, returns, curriculum, ..Default::default() };
             let make = || Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 9, 7, 0, 1).unwrap();
             let mut a = make();
             a.set_policy(policy(&arch, 1));
@@ -669,7 +674,7 @@ mod tests {
         let arch = small(Variant::Full);
         let gamma = 0.9;
         let make = |n_step| {
-            let cfg = RolloutConfig { envs: 4, warmup_steps: 50, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2 }, returns: Returns { n_step, gamma }, ..Default::default() };
+            let cfg = RolloutConfig { envs: 4, warmup_steps: 50, pool: PoolConfig { initial: 2, capacity: 3, grow_every: 2, ..Default::default() }, returns: Returns { n_step, gamma }, ..Default::default() };
             let mut r = Rollout::new(cfg, EnvConfig::default(), &arch, "w0", 1, 5, 0, 1).unwrap();
             r.set_policy(policy(&arch, 1));
             r
@@ -740,7 +745,7 @@ mod tests {
     #[test]
     fn a_cut_of_another_shape_is_refused() {
         let arch = small(Variant::Full);
-        let cfg = RolloutConfig { envs: 2, pool: PoolConfig { initial: 1, capacity: 2, grow_every: 1000 }, ..Default::default() };
+        let cfg = RolloutConfig { envs: 2, pool: PoolConfig { initial: 1, capacity: 2, grow_every: 1000, ..Default::default() }, ..Default::default() };
         let a = Rollout::new(cfg.clone(), EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
         let mut b = Rollout::new(RolloutConfig { envs: 3, ..cfg.clone() }, EnvConfig::default(), &arch, "w0", 1, 7, 0, 1).unwrap();
         assert!(b.restore(a.cut().unwrap()).unwrap_err().contains("does not fit"));

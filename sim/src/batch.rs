@@ -3,7 +3,7 @@
 
 use crate::env::{Env, EnvConfig, EnvCut, StepResult};
 use crate::metrics::EpisodeMetrics;
-use crate::scenario::generator::{generate, splitmix, Split};
+use crate::scenario::generator::{generate_with, splitmix, GenConfig, Split};
 use crate::scenario::Scenario;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -46,6 +46,7 @@ impl EpisodeSource for FixedSource {
 /// then replaces a random one, so training sees an ever wider set of layouts.
 pub struct ScenarioPool {
     split: Split,
+    gen: GenConfig,
     pool: Vec<Arc<Scenario>>,
     /// The generator index of each layout in `pool`.
     indices: Vec<u64>,
@@ -60,9 +61,11 @@ pub struct ScenarioPool {
 impl ScenarioPool {
     /// `stream` picks which layouts this pool visits: pools with different streams
     /// interleave the split's indices (worker k of n takes k, k + n, ...).
-    pub fn new(split: Split, seed: u64, stream: u64, streams: u64, initial: usize, capacity: usize, grow_every: u32) -> crate::error::Result<Self> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(split: Split, gen: GenConfig, seed: u64, stream: u64, streams: u64, initial: usize, capacity: usize, grow_every: u32) -> crate::error::Result<Self> {
         let mut p = ScenarioPool {
             split,
+            gen,
             pool: Vec::new(),
             indices: Vec::new(),
             next_index: stream,
@@ -79,7 +82,7 @@ impl ScenarioPool {
     }
 
     fn add(&mut self) -> crate::error::Result<()> {
-        let s = Arc::new(generate(self.split, self.next_index)?);
+        let s = Arc::new(generate_with(&self.gen, self.split, self.next_index)?);
         if self.pool.len() < self.capacity {
             self.pool.push(s);
             self.indices.push(self.next_index);
@@ -98,20 +101,24 @@ impl ScenarioPool {
         PoolCut { indices: self.indices.clone(), next_index: self.next_index, since: self.since, rng: self.rng.clone() }
     }
 
-    /// Rebuilds the pool `cut` describes, with this pool's split, stride and limits.
+    /// Rebuilds the pool `cut` describes, with this pool's split, generator, stride and limits.
     pub fn restore(&mut self, cut: &PoolCut) -> crate::error::Result<()> {
         if cut.indices.is_empty() || cut.indices.len() > self.capacity {
             return Err(crate::error::SimError::invalid("pool cut", "indices", format!("{} layouts, want 1..={}", cut.indices.len(), self.capacity)));
         }
-        self.pool = cut.indices.iter().map(|&i| generate(self.split, i).map(Arc::new)).collect::<crate::error::Result<_>>()?;
+        self.pool = cut.indices.iter().map(|&i| generate_with(&self.gen, self.split, i).map(Arc::new)).collect::<crate::error::Result<_>>()?;
         self.indices = cut.indices.clone();
         (self.next_index, self.since, self.rng) = (cut.next_index, cut.since, cut.rng.clone());
         Ok(())
     }
 
-    /// The layout of generator index `index`, if the pool holds it.
-    pub fn layout(&self, index: u64) -> Option<Arc<Scenario>> {
-        self.indices.iter().position(|&i| i == index).map(|k| self.pool[k].clone())
+    /// The layout of generator index `index`: the pool's own if it holds it, else
+    /// generated again with the pool's split and generator.
+    pub fn layout(&self, index: u64) -> crate::error::Result<Arc<Scenario>> {
+        match self.indices.iter().position(|&i| i == index) {
+            Some(k) => Ok(self.pool[k].clone()),
+            None => generate_with(&self.gen, self.split, index).map(Arc::new),
+        }
     }
 
     pub fn split(&self) -> Split {
@@ -274,10 +281,7 @@ impl BatchEnv {
         let p = self.source.as_pool_mut().ok_or_else(|| bad("the episode source is not a scenario pool".into()))?;
         p.restore(pool)?;
         for (e, c) in self.envs.iter_mut().zip(envs) {
-            let sc = match p.layout(c.layout) {
-                Some(sc) => sc,
-                None => Arc::new(generate(p.split(), c.layout)?),
-            };
+            let sc = p.layout(c.layout)?;
             if c.episode.leg >= sc.legs.len() {
                 return Err(bad(format!("leg {} of layout {} with {} legs", c.episode.leg, c.layout, sc.legs.len())));
             }

@@ -85,3 +85,34 @@ fn generation_is_deterministic() {
     let b = navrl_sim::scenario::generate(Split::Test, 3).unwrap();
     assert_eq!(a.spec, b.spec);
 }
+
+#[test]
+fn pillar_grids_add_lattices_narrower_than_the_layout_gap_and_leave_none_unchanged() {
+    use navrl_sim::scenario::file::StaticSpec;
+    use navrl_sim::scenario::generator::{generate_with, GenConfig};
+    let none = GenConfig { pillar_grids: 0, ..GenConfig::default() };
+    let two = GenConfig { pillar_grids: 2, ..GenConfig::default() };
+    for i in 0..4 {
+        let paper = navrl_sim::scenario::generate(Split::Train, i).unwrap();
+        assert_eq!(signature(&generate_with(&none, Split::Train, i).unwrap()), signature(&paper), "layout {i}: no lattices, the paper's draws");
+        let sc = generate_with(&two, Split::Train, i).unwrap();
+        assert_eq!(sc.legs.len(), 12, "layout {i}: still 12 solvable legs");
+        // A lattice's pillars share one drawn radius; no other circle does.
+        let mut by_radius: Vec<(f32, Vec<[f32; 2]>)> = vec![];
+        for s in &sc.spec.statics {
+            if let StaticSpec::Circle { center, radius } = s {
+                match by_radius.iter_mut().find(|(r, _)| r == radius) {
+                    Some((_, v)) => v.push(*center),
+                    None => by_radius.push((*radius, vec![*center])),
+                }
+            }
+        }
+        let lattices: Vec<_> = by_radius.iter().filter(|(_, v)| v.len() >= 6).collect();
+        assert_eq!(lattices.len(), 2, "layout {i}: two lattices of 6 or 9 pillars");
+        for (r, centres) in lattices {
+            let gap = centres.iter().enumerate().flat_map(|(k, a)| centres[k + 1..].iter().map(move |b| ((a[0] - b[0]).hypot(a[1] - b[1])) - 2.0 * r)).fold(f32::INFINITY, f32::min);
+            assert!((0.65 - 1e-4..1.0).contains(&gap), "layout {i}: gap {gap} m between pillars, want 0.65-1.0 (the layout's gap is 0.9)");
+            assert!(gap > 2.0 * sc.robot.radius, "layout {i}: gap {gap} m does not pass the robot");
+        }
+    }
+}

@@ -130,6 +130,10 @@ impl NavrlConfig {
         if self.rollout.envs == 0 {
             return Err("`rollout.envs` must be at least 1".into());
         }
+        // 18 groups, up to 12 of them the paper's kinds: 4 lattices leave 2 clutter pieces.
+        if self.rollout.pool.pillar_grids > 4 {
+            return Err(format!("`rollout.pool.pillar_grids` must be 0..=4 (each takes a clutter piece's place), got {}", self.rollout.pool.pillar_grids));
+        }
         if self.replay.capacity == 0 {
             return Err("`replay.capacity` must be at least 1".into());
         }
@@ -291,6 +295,7 @@ mod tests {
             ("[robot]\ncontrol_period = -1\n", "robot.control_period"),
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
             ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
+            ("[rollout.pool]\npillar_grids = 5\n", "rollout.pool.pillar_grids"),
             ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
             ("[env.reward]\nbraking = -1\n", "env.reward.braking"),
             ("[env.reward]\nbraking = nan\n", "env.reward.braking"),

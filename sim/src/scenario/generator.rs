@@ -144,6 +144,10 @@ pub struct GenConfig {
     /// Free space a start or target keeps around the robot's body (m): targets sit in
     /// open floor, not wedged against a wall. Cramped maps need less.
     pub target_clearance: f32,
+    /// Lattices of pillars whose gaps (0.65-1.0 m) are narrower than `gap`, as the
+    /// tb3 sandbox's (0.75 m): a departure for training layouts only, 0 in the paper's
+    /// scene kinds and in every validation and test layout.
+    pub pillar_grids: u8,
     pub robot: RobotConfig,
     pub lidar: LidarConfig,
 }
@@ -158,6 +162,7 @@ impl Default for GenConfig {
             leg_length: [14.0, 23.0],
             gap: 0.9,
             target_clearance: 0.5,
+            pillar_grids: 0,
             robot: RobotConfig::default(),
             lidar: LidarConfig::default(),
         }
@@ -222,7 +227,7 @@ fn try_layout(cfg: &GenConfig, split: Split, index: u64, attempt: u64, seed: u64
     let combo = combos[rng.random_range(0..combos.len())];
     let mut layout = Layout { size: cfg.size, gap: cfg.gap, specs: vec![], bodies: vec![], areas: vec![] };
     let structured = combo.gates + combo.loops + combo.channels + combo.corners + combo.dynamic_areas;
-    let clutter = cfg.static_groups.checked_sub(structured as usize)?;
+    let clutter = cfg.static_groups.checked_sub(structured as usize + cfg.pillar_grids as usize)?;
     // Walls with doors first: they partition the map, everything else fits around them.
     for k in 0..combo.gates {
         layout.gate_wall(k % 2 == 1, &mut rng)?;
@@ -238,6 +243,10 @@ fn try_layout(cfg: &GenConfig, split: Split, index: u64, attempt: u64, seed: u64
     }
     for _ in 0..combo.dynamic_areas {
         layout.dynamic_area(&mut rng)?;
+    }
+    // After the paper's kinds, so that with none the draws (and layouts) are unchanged.
+    for _ in 0..cfg.pillar_grids {
+        layout.place(&mut rng, |r, s| pillar_grid(r, s))?;
     }
     for _ in 0..clutter {
         layout.place(&mut rng, |r, s| clutter_piece(r, s))?;
@@ -418,6 +427,25 @@ fn corner<R: Rng>(rng: &mut R, size: f32) -> (Vec<StaticSpec>, f32) {
     let (l1, l2) = (rng.random_range(2.0..3.5f32), rng.random_range(2.0..3.5f32));
     let pts = [Vec2::new(l1, 0.0), Vec2::ZERO, Vec2::new(0.0, l2)].map(|p| arr(c + rot(p, a)));
     (vec![StaticSpec::Polyline { points: pts.to_vec(), closed: false }], 0.0)
+}
+
+/// A 2-3 by 3 lattice of pillars, turned at random, whose gaps only just pass the
+/// robot: threading it is the skill the tb3 sandbox asks for and the layout's `gap`
+/// otherwise never shows.
+fn pillar_grid<R: Rng>(rng: &mut R, size: f32) -> (Vec<StaticSpec>, f32) {
+    let c = Vec2::new(rng.random_range(3.5..size - 3.5), rng.random_range(3.5..size - 3.5));
+    let a = rng.random_range(-std::f32::consts::PI..std::f32::consts::PI);
+    let radius = rng.random_range(0.12..0.2f32);
+    let pitch = 2.0 * radius + rng.random_range(0.65..1.0f32);
+    let (rows, cols) = (rng.random_range(2..=3), 3);
+    let mut pillars = Vec::with_capacity(rows * cols);
+    for i in 0..rows {
+        for j in 0..cols {
+            let p = Vec2::new((j as f32 - (cols - 1) as f32 / 2.0) * pitch, (i as f32 - (rows - 1) as f32 / 2.0) * pitch);
+            pillars.push(StaticSpec::Circle { center: arr(c + rot(p, a)), radius });
+        }
+    }
+    (pillars, 0.5)
 }
 
 /// A single box, circle or convex polygon.

@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 28] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "default", "tiny"];
+const PRESETS: [&str; 29] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "pillars", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -297,6 +297,14 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             departure("smooth-0.2", "four times the reward's action-change cost (env.reward.smooth = 0.2 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.2),
             departure("smooth-0.5", "ten times the reward's action-change cost (env.reward.smooth = 0.5 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.5),
+            dwa(),
+        ],
+        // The tb3 sandbox's pillars stand 0.75 m apart, where no generated gap is under
+        // 0.9 m (docs/training.md): training layouts with lattices that narrow.
+        "pillars" => vec![
+            full(),
+            departure("pillars-1", "one lattice of pillars with 0.65-1.0 m gaps in each training layout, in a clutter piece's place (rollout.pool.pillar_grids = 1; 0 by default)", |c| c.rollout.pool.pillar_grids = 1),
+            departure("pillars-2", "two such lattices in each training layout (rollout.pool.pillar_grids = 2)", |c| c.rollout.pool.pillar_grids = 2),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
