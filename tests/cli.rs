@@ -4,7 +4,7 @@
 mod util;
 
 use std::time::Duration;
-use util::{navrl, write_config, Proc};
+use util::{free_port, navrl, write_config, Proc};
 
 fn run_ok(args: &[&str]) -> String {
     let out = navrl().args(args).output().unwrap();
@@ -131,7 +131,7 @@ fn train_tiny_then_eval_and_resume() {
 /// `sim render` and `bench sim` take what `navrl eval --world` takes: a ROS map_server
 /// YAML alone, not only a world file.
 #[test]
-fn render_and_bench_sim_take_a_ros_map_alone() {
+fn render_bench_sim_and_sim_robot_take_a_ros_map_alone() {
     let dir = tempfile::tempdir().unwrap();
     let map = concat!(env!("CARGO_MANIFEST_DIR"), "/worlds/maps/tb3_sandbox.yaml");
     let ep = dir.path().join("tb3");
@@ -139,6 +139,34 @@ fn render_and_bench_sim_take_a_ros_map_alone() {
     assert!(ep.with_extension("png").exists() && ep.with_extension("svg").exists());
     let j = last_json(&run_ok(&["bench", "sim", "--world", map, "--seconds", "0.3", "--json"]));
     assert!(j["steps_per_s"].as_f64().unwrap() > 0.0, "{j}");
+    // With no robot on the network, `sim robot` gets as far as waiting for its first
+    // command: the map loaded and its episodes were scheduled.
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let out = navrl().args(["sim", "robot", "--world", map, "--wait-s", "0.5", "--listen", &ep]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no velocity command within"), "{err}");
+}
+
+/// `sim generate --pillar-grids` writes the training layouts `rollout.pool.pillar_grids`
+/// gives, and refuses them for the test split, which never has them.
+#[test]
+fn sim_generate_writes_training_layouts_with_pillar_lattices() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    // A lattice's pillars share one drawn radius; no other circles do.
+    let lattices = |grids: &str| {
+        run_ok(&["sim", "generate", "--split", "train", "--pillar-grids", grids, "--out", out]);
+        let text = std::fs::read_to_string(dir.path().join("train-0.yaml")).unwrap();
+        let world = navrl_sim::WorldFile::parse(&text, "train-0.yaml").unwrap();
+        let radii: Vec<u32> = world.statics.iter().filter_map(|s| if let navrl_sim::scenario::StaticSpec::Circle { radius, .. } = s { Some(radius.to_bits()) } else { None }).collect();
+        let mut distinct = radii.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        distinct.iter().filter(|r| radii.iter().filter(|x| x == r).count() >= 6).count()
+    };
+    assert_eq!((lattices("0"), lattices("2")), (0, 2), "lattices of 6 or 9 pillars in train-0.yaml");
+    let bad = navrl().args(["sim", "generate", "--split", "test", "--pillar-grids", "1", "--out", out]).output().unwrap();
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("--pillar-grids"));
 }
 
 #[test]

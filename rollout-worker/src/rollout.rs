@@ -25,13 +25,14 @@ pub struct PoolConfig {
     /// A new layout every this many episodes.
     pub grow_every: u32,
     /// Lattices of pillars with gaps of 0.65-1.0 m in each training layout, in place
-    /// of as many clutter pieces (a departure; 0: the paper's scene kinds).
+    /// of as many clutter pieces (a departure, 2 since docs/results-pillars; 0: the
+    /// paper's scene kinds).
     pub pillar_grids: u8,
 }
 
 impl Default for PoolConfig {
     fn default() -> Self {
-        PoolConfig { initial: 8, capacity: 512, grow_every: 25, pillar_grids: 0 }
+        PoolConfig { initial: 8, capacity: 512, grow_every: 25, pillar_grids: 2 }
     }
 }
 

@@ -130,9 +130,9 @@ impl NavrlConfig {
         if self.rollout.envs == 0 {
             return Err("`rollout.envs` must be at least 1".into());
         }
-        // 18 groups, up to 12 of them the paper's kinds: 4 lattices leave 2 clutter pieces.
-        if self.rollout.pool.pillar_grids > 4 {
-            return Err(format!("`rollout.pool.pillar_grids` must be 0..=4 (each takes a clutter piece's place), got {}", self.rollout.pool.pillar_grids));
+        let most = navrl_sim::scenario::generator::MAX_PILLAR_GRIDS;
+        if self.rollout.pool.pillar_grids > most {
+            return Err(format!("`rollout.pool.pillar_grids` must be 0..={most} (each takes a clutter piece's place), got {}", self.rollout.pool.pillar_grids));
         }
         if self.replay.capacity == 0 {
             return Err("`replay.capacity` must be at least 1".into());
@@ -197,7 +197,7 @@ fn read(path: &Path) -> anyhow::Result<String> {
 
 /// The keys whose default changed after they were added, with their first default
 /// (in the comment: the commit that changed it, and to what).
-fn first_defaults() -> [(&'static str, &'static str, toml::Value); 6] {
+fn first_defaults() -> [(&'static str, &'static str, toml::Value); 7] {
     use toml::Value::{Array, Float, Integer};
     [
         ("ddpg", "n_step", Integer(1)),                      // 17b3b6a: 3
@@ -207,6 +207,7 @@ fn first_defaults() -> [(&'static str, &'static str, toml::Value); 6] {
         ("rollout", "braking_after", Integer(0)),           // 8144ff7: 1,000,000
         // Its first default was None, which TOML cannot write; [1, 1] gives the same episodes.
         ("rollout.randomise", "unit_speed", Array(vec![Float(1.0), Float(1.0)])), // with docs/results-units-smooth: [1, 2]
+        ("rollout.pool", "pillar_grids", Integer(0)), // with docs/results-pillars: 2
     ]
 }
 
@@ -248,8 +249,9 @@ mod tests {
         assert_eq!((c.ddpg.n_step, c.rollout.curriculum.clone(), c.env.reward.braking, c.rollout.braking_after), (1, navrl_worker::rollout::CurriculumConfig::off(), 0.0, 0));
         assert_eq!((c.run.name.as_str(), c.ddpg.gamma, c.rollout.envs), ("old", 0.99, RolloutConfig::default().envs), "the rest as written or today's");
         assert_eq!(c.rollout.randomise.unit_speed, Some([1.0, 1.0]), "the units at their drawn speed, as before the factor");
+        assert_eq!(c.rollout.pool.pillar_grids, 0, "the paper's scene kinds, as before the lattices");
         let today = NavrlConfig::parse(old, "mine.toml").unwrap();
-        assert_eq!((today.ddpg.n_step, today.env.reward.braking, today.rollout.randomise.unit_speed), (3, 2.0, Some([1.0, 2.0])));
+        assert_eq!((today.ddpg.n_step, today.env.reward.braking, today.rollout.randomise.unit_speed, today.rollout.pool.pillar_grids), (3, 2.0, Some([1.0, 2.0]), 2));
         let full = NavrlConfig::default();
         assert_eq!(NavrlConfig::parse_written(&full.to_toml(), "config.toml").unwrap(), full, "a complete config is read as written");
         let e = NavrlConfig::parse_written("[ddpg]\nn_step = \"x\"\n", "config.toml").unwrap_err().to_string();

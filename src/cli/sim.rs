@@ -61,6 +61,11 @@ enum What {
         count: u64,
         #[arg(long, default_value = "worlds/generated")]
         out: PathBuf,
+        /// Lattices of narrow-gapped pillars per layout, as `rollout.pool.pillar_grids`
+        /// gives training (2 by default there; here 0, the paper's scene kinds; up to 4;
+        /// the train split only).
+        #[arg(long, default_value_t = 0)]
+        pillar_grids: u8,
     },
 }
 
@@ -127,11 +132,16 @@ pub fn run(a: SimArgs) -> Result<()> {
             Ok(())
         }
         What::Robot(a) => super::simrobot::run(a),
-        What::Generate { split, index, count, out } => {
+        What::Generate { split, index, count, out, pillar_grids } => {
             let split = parse_split(&split)?;
+            let most = navrl_sim::scenario::generator::MAX_PILLAR_GRIDS;
+            if pillar_grids > most || (pillar_grids > 0 && split != Split::Train) {
+                anyhow::bail!("--pillar-grids {pillar_grids}: 0-{most} lattices, on the train split only (validation and test layouts never have them)");
+            }
+            let gen = navrl_sim::scenario::generator::GenConfig { pillar_grids, ..Default::default() };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             for i in index..index + count {
-                let s = navrl_sim::scenario::generate(split, i)?;
+                let s = navrl_sim::scenario::generator::generate_with(&gen, split, i)?;
                 let p = out.join(format!("{}-{i}.yaml", split.name()));
                 std::fs::write(&p, s.spec.to_yaml()).with_context(|| format!("writing {}", p.display()))?;
                 println!("{}", p.display());

@@ -130,6 +130,10 @@ impl Combination {
     }
 }
 
+/// Most pillar lattices a layout takes: 18 groups, up to 12 of them the paper's kinds,
+/// so 4 leave 2 clutter pieces.
+pub const MAX_PILLAR_GRIDS: u8 = 4;
+
 /// Knobs of the generator (defaults: Table 3).
 #[derive(Clone, Debug)]
 pub struct GenConfig {

@@ -36,7 +36,7 @@ const fn paper(success: f64, cost: f64, latency: f64, jitter: f64) -> Paper {
 }
 
 pub fn full() -> Row {
-    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m, a braking cost of 2 from the curriculum's end, training units at up to twice their drawn speed)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
+    Row { name: "full", what: "the default config (gated encoder, twin critics, target smoothing, carrot goal, 21 lidar sectors, a replay table of 1,000,000, 3-step returns, a reverse curriculum from 1 m, a braking cost of 2 from the curriculum's end, training units at up to twice their drawn speed, two lattices of narrow-gapped pillars in each training layout)", apply: Some(|_| {}), paper: Paper { path_length: Some(18.6), convergence_episode: Some(420.0), ..paper(96.7, 24.9, 0.041, 0.22) }, table: "5" }
 }
 
 /// The paper's replay table (Table 4), a tenth of navrl's.
@@ -303,8 +303,8 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // 0.9 m (docs/training.md): training layouts with lattices that narrow.
         "pillars" => vec![
             full(),
-            departure("pillars-1", "one lattice of pillars with 0.65-1.0 m gaps in each training layout, in a clutter piece's place (rollout.pool.pillar_grids = 1; 0 by default)", |c| c.rollout.pool.pillar_grids = 1),
-            departure("pillars-2", "two such lattices in each training layout (rollout.pool.pillar_grids = 2)", |c| c.rollout.pool.pillar_grids = 2),
+            departure("no-pillars", "no lattices of narrow-gapped pillars in training layouts, the paper's scene kinds (rollout.pool.pillar_grids = 0; 2 by default, since docs/results-pillars)", |c| c.rollout.pool.pillar_grids = 0),
+            departure("pillars-1", "one lattice of pillars with 0.65-1.0 m gaps in each training layout, in a clutter piece's place (rollout.pool.pillar_grids = 1)", |c| c.rollout.pool.pillar_grids = 1),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
