@@ -130,10 +130,7 @@ impl NavrlConfig {
         if self.rollout.envs == 0 {
             return Err("`rollout.envs` must be at least 1".into());
         }
-        let most = navrl_sim::scenario::generator::MAX_PILLAR_GRIDS;
-        if self.rollout.pool.pillar_grids > most {
-            return Err(format!("`rollout.pool.pillar_grids` must be 0..={most} (each takes a clutter piece's place), got {}", self.rollout.pool.pillar_grids));
-        }
+        navrl_sim::scenario::generator::check_pillar_grids(self.rollout.pool.pillar_grids).map_err(|e| format!("`rollout.pool.pillar_grids` {e}"))?;
         if self.replay.capacity == 0 {
             return Err("`replay.capacity` must be at least 1".into());
         }

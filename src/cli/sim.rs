@@ -134,9 +134,9 @@ pub fn run(a: SimArgs) -> Result<()> {
         What::Robot(a) => super::simrobot::run(a),
         What::Generate { split, index, count, out, pillar_grids } => {
             let split = parse_split(&split)?;
-            let most = navrl_sim::scenario::generator::MAX_PILLAR_GRIDS;
-            if pillar_grids > most || (pillar_grids > 0 && split != Split::Train) {
-                anyhow::bail!("--pillar-grids {pillar_grids}: 0-{most} lattices, on the train split only (validation and test layouts never have them)");
+            navrl_sim::scenario::generator::check_pillar_grids(pillar_grids).map_err(|e| anyhow::anyhow!("--pillar-grids {e}"))?;
+            if pillar_grids > 0 && split != Split::Train {
+                anyhow::bail!("--pillar-grids {pillar_grids}: the train split only (validation and test layouts never have them)");
             }
             let gen = navrl_sim::scenario::generator::GenConfig { pillar_grids, ..Default::default() };
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;

@@ -134,6 +134,15 @@ impl Combination {
 /// so 4 leave 2 clutter pieces.
 pub const MAX_PILLAR_GRIDS: u8 = 4;
 
+/// Why `n` lattices cannot be asked for, if they cannot (for callers to prefix with
+/// their own key or flag).
+pub fn check_pillar_grids(n: u8) -> std::result::Result<(), String> {
+    if n > MAX_PILLAR_GRIDS {
+        return Err(format!("must be 0..={MAX_PILLAR_GRIDS} (each takes a clutter piece's place), got {n}"));
+    }
+    Ok(())
+}
+
 /// Knobs of the generator (defaults: Table 3).
 #[derive(Clone, Debug)]
 pub struct GenConfig {
@@ -187,6 +196,8 @@ pub fn generate(split: Split, index: u64) -> Result<Scenario> {
 }
 
 pub fn generate_with(cfg: &GenConfig, split: Split, index: u64) -> Result<Scenario> {
+    // Too many would fail every attempt and be reported as no solvable layout.
+    check_pillar_grids(cfg.pillar_grids).map_err(|e| SimError::Generate(format!("pillar_grids {e}")))?;
     for attempt in 0..50u64 {
         let seed = splitmix(split.tag() ^ splitmix(index) ^ attempt.wrapping_mul(0x1000_0001));
         if let Some(wf) = try_layout(cfg, split, index, attempt, seed) {
