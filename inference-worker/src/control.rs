@@ -56,6 +56,8 @@ pub struct ControlLoop {
     warned_laser: bool,
     /// Where the last decision placed the robot: a jump is a new episode.
     last_pose: Option<Tf2>,
+    /// The installed policy's `arch.obs.carrot_margin`: the carrot it was trained on.
+    carrot_margin: f32,
 }
 
 /// What one wake-up found to do.
@@ -68,7 +70,7 @@ enum Work {
 
 impl ControlLoop {
     pub fn new(cfg: RobotConfig, mode: Mode, base_frame: String) -> ControlLoop {
-        ControlLoop { controller: Controller::new(cfg.clone()), cfg, mode, base_frame, follower: None, target: None, scan: Scan::default(), last_plan: 0, warned_laser: false, last_pose: None }
+        ControlLoop { controller: Controller::new(cfg.clone()), cfg, mode, base_frame, follower: None, target: None, scan: Scan::default(), last_plan: 0, warned_laser: false, last_pose: None, carrot_margin: navrl_policy::obs::features::CARROT_MARGIN }
     }
 
     /// Reads what is new under the lock; the decision itself runs outside it.
@@ -161,7 +163,7 @@ impl ControlLoop {
             Some(g) => (g, g),
             None => {
                 let f = self.follower.as_mut().expect("Ros decisions have a follower");
-                let g = f.carrot(pose, &self.scan, self.cfg.lookahead, self.cfg.radius + 0.05);
+                let g = f.carrot(pose, &self.scan, self.cfg.lookahead, self.cfg.radius + self.carrot_margin);
                 if f.distance_to_target(pose) <= self.cfg.goal_tolerance {
                     return Err(Stop::GoalReached);
                 }
@@ -253,6 +255,7 @@ impl Driver {
                 _ => {}
             }
             health.version.store(p.version, Ordering::Release);
+            lp.carrot_margin = p.arch.obs.carrot_margin;
             if let Some(old) = lp.controller.set_policy(p) {
                 installer.retire(old);
             }

@@ -122,7 +122,7 @@ mod tests {
             let scan = Scan { angle_min: sen.scan.angle_min, angle_increment: sen.scan.angle_increment, range_min: sen.scan.range_min, range_max: sen.scan.range_max, ranges: sen.scan.ranges.clone(), ..Default::default() };
             let robot = f.carrot(Tf2 { x: r.x as f64, y: r.y as f64, yaw: r.theta as f64 }, &scan, 1.5, 0.25);
             let apart = |c: [f32; 2]| (robot[0] - c[0]).hypot(robot[1] - c[1]);
-            let d = apart(env.scan_carrot());
+            let d = apart(env.scan_carrot(navrl_sim::env::CARROT_MARGIN));
             assert!(d < 1e-3, "step {step}: the robot's carrot {robot:?} is {d} m from the simulator's scan carrot");
             let map = env.carrot(1.5);
             map_apart += (apart([map.x, map.y]) > 0.5) as usize;

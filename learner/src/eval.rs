@@ -34,8 +34,8 @@ impl Controller for PolicyController {
 
     fn act(&mut self, env: &Env) -> [f32; 2] {
         let s = env.sensors();
-        // The scan's carrot in place of the map's when the policy was trained on it.
-        let goal = if self.policy.arch.obs.goal.wants_scan_carrot() { env.scan_carrot() } else { s.goal };
+        let obs = &self.policy.arch.obs;
+        let goal = env.policy_goal(obs.goal.wants_scan_carrot(), obs.carrot_margin);
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,

@@ -80,6 +80,9 @@ impl Arch {
         if !crate::obs::features::FRAMES.contains(&self.obs.frames) {
             return Err(format!("obs.frames {} is outside {:?}", self.obs.frames, crate::obs::features::FRAMES));
         }
+        if !crate::obs::features::CARROT_MARGINS.contains(&self.obs.carrot_margin) {
+            return Err(format!("obs.carrot_margin {} is outside {:?} m", self.obs.carrot_margin, crate::obs::features::CARROT_MARGINS));
+        }
         if !(self.alpha.is_finite() && self.beta.is_finite() && self.beta >= 0.0) {
             return Err(format!("alpha {} and beta {} must be finite, beta >= 0", self.alpha, self.beta));
         }

@@ -130,7 +130,7 @@ impl Default for RolloutConfig {
 /// the map's when the policy was trained on it.
 pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
     let s = env.sensors();
-    let goal = if cfg.goal.wants_scan_carrot() { env.scan_carrot() } else { s.goal };
+    let goal = env.policy_goal(cfg.goal.wants_scan_carrot(), cfg.carrot_margin);
     ObsInput {
         pose: s.pose,
         velocity: s.velocity,

@@ -38,6 +38,9 @@ pub struct SimRobotOptions {
     /// scan (`Env::scan_carrot`), for policies trained with `arch.obs.goal =
     /// "scan_carrot"`; else the map's carrot. In ROS mode the robot takes its own.
     pub scan_carrot: bool,
+    /// Native mode: the line to the frame's carrot keeps this beyond the radius (m), as
+    /// the policy's `arch.obs.carrot_margin`.
+    pub carrot_margin: f32,
     /// A command older than this is no command (s).
     pub cmd_timeout: Duration,
     /// Longest wait for the first command.
@@ -104,7 +107,7 @@ struct RosOut {
 enum Out {
     Ros(Box<RosOut>),
     /// The publisher, and whether the goal is the scan's carrot.
-    Native(zenoh::pubsub::Publisher<'static>, bool),
+    Native(zenoh::pubsub::Publisher<'static>, bool, f32),
 }
 
 /// Everything published about one step.
@@ -121,13 +124,13 @@ impl Out {
         let r = e.robot();
         let ns = wall_ns();
         match self {
-            Out::Native(p, scan_carrot) => {
+            Out::Native(p, scan_carrot, margin) => {
                 let sen = e.sensors();
                 let f = SensorFrame {
                     stamp_ns: ns,
                     pose: sen.pose,
                     velocity: sen.velocity,
-                    goal: if *scan_carrot { e.scan_carrot() } else { sen.goal },
+                    goal: e.policy_goal(*scan_carrot, *margin),
                     angle_min: sen.scan.angle_min,
                     angle_increment: sen.scan.angle_increment,
                     range_min: sen.scan.range_min,
@@ -224,7 +227,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: SimRo
                 .await
                 .map_err(z)?;
             keep.push(Box::new(sub));
-            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?, opts.scan_carrot)
+            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?, opts.scan_carrot, opts.carrot_margin)
         }
     };
     // The robot that drives this one publishes its stats under the run (its id is

@@ -17,6 +17,10 @@ use rand_pcg::Pcg64Mcg;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
+/// Clearance (m) beyond the robot's radius that the line to the carrot keeps by
+/// default: DWA's, `Sensors::goal`'s and a policy's unless its `arch.obs` sets one.
+pub const CARROT_MARGIN: f32 = 0.05;
+
 /// Episode settings beyond the scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -609,24 +613,41 @@ impl Env {
     /// The carrot: the farthest point of the guide path at most `lookahead` metres
     /// ahead that the robot sees in a straight line clear of static geometry (pure
     /// pursuit with visibility). Without the visibility test the straight line to a
-    /// carrot beyond a door cuts across the door frame.
+    /// carrot beyond a door cuts across the door frame. The line keeps
+    /// [`CARROT_MARGIN`] beyond the radius, as DWA and the sensors take it.
     pub fn carrot(&self, lookahead: f32) -> Vec2 {
+        self.carrot_with(lookahead, CARROT_MARGIN)
+    }
+
+    /// `carrot` with the line's clearance beyond the radius given (m).
+    pub fn carrot_with(&self, lookahead: f32, margin: f32) -> Vec2 {
         let sc = &self.scenario;
         let p = Vec2::new(self.robot.x, self.robot.y);
-        let clear = sc.robot.radius + 0.05;
+        let clear = sc.robot.radius + margin;
         self.tracker.visible_carrot(&self.guide, lookahead, |c| sc.planner.grid.segment_clear(p, c, clear))
     }
 
     /// The carrot as a robot without a map takes it (`plan::sight`): stepped back until
-    /// the straight line to it clears every return of the scan, units included. As
-    /// `Sensors::goal`, what a policy trained on it is given.
-    pub fn scan_carrot(&self) -> [f32; 2] {
+    /// the straight line to it clears every return of the scan, units included, by
+    /// `margin` beyond the radius.
+    pub fn scan_carrot(&self, margin: f32) -> [f32; 2] {
         let s = &self.scan;
         let beams = crate::plan::sight::Beams::from(s);
         let pose = [self.robot.x, self.robot.y, self.robot.theta];
-        let clear = self.scenario.robot.radius + 0.05;
+        let clear = self.scenario.robot.radius + margin;
         let c = self.tracker.visible_carrot(&self.guide, self.cfg.lookahead, |c| crate::plan::sight::scan_clear(beams, pose, c, clear));
         [c.x, c.y]
+    }
+
+    /// The goal a policy is given: the scan's carrot when it was trained on it
+    /// (`scan`), else the map's, each with its line `margin` beyond the radius (m).
+    pub fn policy_goal(&self, scan: bool, margin: f32) -> [f32; 2] {
+        if scan {
+            self.scan_carrot(margin)
+        } else {
+            let c = self.carrot_with(self.cfg.lookahead, margin);
+            [c.x, c.y]
+        }
     }
 
     pub fn robot(&self) -> &RobotState {
@@ -769,6 +790,35 @@ mod tests {
         // Cuts written before the curriculum have no `within`: the leg's own start.
         let old: EnvCut = serde_json::from_str(r#"{"leg":0,"seed":7,"actions":[]}"#).unwrap();
         assert_eq!(old.within, None);
+    }
+
+    #[test]
+    fn a_wider_carrot_margin_keeps_the_line_to_the_carrot_further_off_the_circle() {
+        let sc = scenario();
+        let mut e = Env::new(sc.clone(), EnvConfig::default());
+        e.reset(0, 1);
+        let (clear, wide_margin) = (|m: f32| sc.robot.radius + m, 0.45);
+        let (mut differed, mut dwa) = (0, crate::controllers::Dwa::default());
+        for _ in 0..150 {
+            if e.outcome().is_some() {
+                break;
+            }
+            let p = Vec2::new(e.robot.x, e.robot.y);
+            let (narrow, wide) = (e.carrot(e.cfg.lookahead), e.carrot_with(e.cfg.lookahead, wide_margin));
+            assert_eq!(e.policy_goal(false, CARROT_MARGIN), [narrow.x, narrow.y]);
+            assert_eq!(e.policy_goal(false, wide_margin), [wide.x, wide.y]);
+            // The wide line keeps its margin unless no line does (the 0.3 m fallback),
+            // and where the narrow carrot's line keeps it too, the two are one carrot.
+            let grid = &sc.planner.grid;
+            assert!(grid.segment_clear(p, wide, clear(wide_margin)) || wide == e.tracker.carrot(&e.guide, 0.3), "{wide:?} from {p:?}");
+            if grid.segment_clear(p, narrow, clear(wide_margin)) {
+                assert_eq!(wide, narrow);
+            }
+            differed += (narrow != wide) as usize;
+            let a = crate::controllers::Controller::act(&mut dwa, &e);
+            e.step(a);
+        }
+        assert!(differed > 0, "the circle should pull the wide carrot in somewhere");
     }
 
     #[test]

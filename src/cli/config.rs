@@ -110,6 +110,9 @@ impl NavrlConfig {
         if !navrl_policy::obs::features::FRAMES.contains(&self.arch.obs.frames) {
             return Err(format!("`arch.obs.frames` must be in {:?}, got {}", navrl_policy::obs::features::FRAMES, self.arch.obs.frames));
         }
+        if !navrl_policy::obs::features::CARROT_MARGINS.contains(&self.arch.obs.carrot_margin) {
+            return Err(format!("`arch.obs.carrot_margin` must be in {:?} m, got {}", navrl_policy::obs::features::CARROT_MARGINS, self.arch.obs.carrot_margin));
+        }
         self.ddpg.validate()?;
         pos("ppo.lr", self.ppo.lr)?;
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
@@ -296,6 +299,8 @@ mod tests {
             ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
             ("[rollout.pool]\npillar_grids = 5\n", "rollout.pool.pillar_grids"),
             ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
+            ("[arch.obs]\ncarrot_margin = nan\n", "arch.obs.carrot_margin"),
+            ("[arch.obs]\ncarrot_margin = 0.9\n", "arch.obs.carrot_margin"),
             ("[env.reward]\nbraking = -1\n", "env.reward.braking"),
             ("[env.reward]\nbraking = nan\n", "env.reward.braking"),
             ("[env.reward]\nbraking_unseen_speed = -0.1\n", "env.reward.braking_unseen_speed"),

@@ -97,7 +97,7 @@ pub fn run(a: SimRobotArgs) -> anyhow::Result<()> {
         connect: a.connect.clone(),
         ..cfg.net.clone()
     };
-    let opts = navrl_simrobot::SimRobotOptions { scenarios, episodes, env: EnvConfig::default(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: a.id.clone(), scan_carrot: a.scan_carrot || cfg.arch.obs.goal == navrl_policy::obs::GoalInput::ScanCarrot, cmd_timeout: Duration::from_millis(a.cmd_timeout_ms), wait_for_robot: Duration::from_secs_f64(a.wait_s) };
+    let opts = navrl_simrobot::SimRobotOptions { scenarios, episodes, env: EnvConfig::default(), ros: a.ros.then(|| cfg.ros.clone()), keys, id: a.id.clone(), scan_carrot: a.scan_carrot || cfg.arch.obs.goal == navrl_policy::obs::GoalInput::ScanCarrot, carrot_margin: cfg.arch.obs.carrot_margin, cmd_timeout: Duration::from_millis(a.cmd_timeout_ms), wait_for_robot: Duration::from_secs_f64(a.wait_s) };
     let report = runtime()?.block_on(async move {
         let stop = shutdown_signal();
         let s = open_session(&net).await.context("the sim robot's session")?;

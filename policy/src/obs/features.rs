@@ -40,10 +40,27 @@ pub struct ObsConfig {
     /// file at 2, so weights and configs written before the key read and compare the same.
     #[serde(skip_serializing_if = "is_paper_frames")]
     pub frames: usize,
+    /// Clearance (m) beyond the robot's radius that the straight line to the carrot
+    /// keeps from what the carrot steps back for (walls, or the scan's returns): a
+    /// wider line keeps a policy that heads for it off a corner it turns round. 0.05
+    /// by default, left out of a file at that value as `frames` is. Not read for
+    /// `GoalInput::Target`.
+    #[serde(skip_serializing_if = "is_default_margin")]
+    pub carrot_margin: f32,
 }
 
 fn is_paper_frames(f: &usize) -> bool {
     *f == PAPER_FRAMES
+}
+
+/// The carrot's line clearance beyond the radius before `carrot_margin` existed.
+pub const CARROT_MARGIN: f32 = 0.05;
+
+/// The margins a config or a weights file may give (m).
+pub const CARROT_MARGINS: std::ops::RangeInclusive<f32> = 0.0..=0.5;
+
+fn is_default_margin(m: &f32) -> bool {
+    *m == CARROT_MARGIN
 }
 
 /// Eq. 3 stacks two steps.
@@ -77,7 +94,7 @@ impl GoalInput {
 
 impl Default for ObsConfig {
     fn default() -> Self {
-        ObsConfig { sectors: 21, goal: GoalInput::Carrot, frames: PAPER_FRAMES }
+        ObsConfig { sectors: 21, goal: GoalInput::Carrot, frames: PAPER_FRAMES, carrot_margin: CARROT_MARGIN }
     }
 }
 
@@ -211,6 +228,17 @@ mod tests {
     fn scan(ranges: &[f32]) -> ScanView<'_> {
         let n = ranges.len();
         ScanView { angle_min: -std::f32::consts::PI, angle_increment: std::f32::consts::TAU / n as f32, range_min: 0.1, range_max: 6.0, ranges }
+    }
+
+    #[test]
+    fn the_carrot_margin_is_written_only_off_its_default() {
+        let plain = serde_json::to_string(&ObsConfig::default()).unwrap();
+        assert!(!plain.contains("carrot_margin"), "{plain}");
+        assert_eq!(serde_json::from_str::<ObsConfig>(&plain).unwrap().carrot_margin, CARROT_MARGIN);
+        let wide = ObsConfig { carrot_margin: 0.15, ..Default::default() };
+        let text = serde_json::to_string(&wide).unwrap();
+        assert!(text.contains("carrot_margin"), "{text}");
+        assert_eq!(serde_json::from_str::<ObsConfig>(&text).unwrap(), wide);
     }
 
     #[test]

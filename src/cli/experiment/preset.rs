@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 29] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "pillars", "default", "tiny"];
+const PRESETS: [&str; 30] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "pillars", "carrot-smooth", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -305,6 +305,15 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
             full(),
             departure("no-pillars", "no lattices of narrow-gapped pillars in training layouts, the paper's scene kinds (rollout.pool.pillar_grids = 0; 2 by default, since docs/results-pillars)", |c| c.rollout.pool.pillar_grids = 0),
             departure("pillars-1", "one lattice of pillars with 0.65-1.0 m gaps in each training layout, in a clutter piece's place (rollout.pool.pillar_grids = 1)", |c| c.rollout.pool.pillar_grids = 1),
+            dwa(),
+        ],
+        // Two levers on top of the pillar lattices: a carrot line wider than 5 cm, for
+        // the tb3 sandbox's corners, and the reward's action-change cost at four times,
+        // which met the jitter target without them but lost the narrow passages.
+        "carrot-smooth" => vec![
+            full(),
+            departure("carrot-0.15", "the straight line to the policy's carrot keeps 0.15 m beyond the radius from what the carrot steps back for (arch.obs.carrot_margin = 0.15; 0.05 by default)", |c| c.arch.obs.carrot_margin = 0.15),
+            departure("smooth-0.2", "four times the reward's action-change cost (env.reward.smooth = 0.2 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.2),
             dwa(),
         ],
         // The default config beside DWA, on the same episodes: the baseline of a change.
