@@ -370,6 +370,18 @@ mod tests {
     }
 
     #[test]
+    fn installing_a_policy_takes_its_carrot_margin() {
+        let (d, _rec) = driver();
+        assert_eq!(d.lp.lock().unwrap().carrot_margin, navrl_policy::obs::features::CARROT_MARGIN);
+        let mut p = policy(2);
+        p.arch.obs.carrot_margin = 0.3;
+        d.installer.install_now(p);
+        scan_arrives(&d);
+        d.kick();
+        assert_eq!(d.lp.lock().unwrap().carrot_margin, 0.3, "the margin the robot's carrot is stepped back by");
+    }
+
+    #[test]
     fn a_plan_in_a_frame_that_tf_cannot_reach_is_answered_with_a_frame_stop() {
         let (d, rec) = driver_in(Mode::Ros);
         scan_arrives(&d);
