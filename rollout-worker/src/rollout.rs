@@ -125,9 +125,8 @@ impl Default for RolloutConfig {
     }
 }
 
-/// Sim sensors as the policy's observation input.
-/// What the policy observes of `env`: its sensors, with the scan's carrot in place of
-/// the map's when the policy was trained on it.
+/// What the policy observes of `env`: its sensors, with the goal the policy was trained
+/// on (the scan's carrot or the map's, at its `carrot_margin`).
 pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
     let s = env.sensors();
     let goal = env.policy_goal(cfg.goal.wants_scan_carrot(), cfg.carrot_margin);
