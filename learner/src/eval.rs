@@ -33,13 +33,12 @@ impl Controller for PolicyController {
     }
 
     fn act(&mut self, env: &Env) -> [f32; 2] {
-        let s = env.sensors();
         let obs = &self.policy.arch.obs;
-        let goal = env.policy_goal(obs.goal.wants_scan_carrot(), obs.carrot_margin);
+        let s = env.sensors_for(obs.goal.wants_scan_carrot(), obs.carrot_margin);
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,
-            goal,
+            goal: s.goal,
             target: s.target,
             scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
             prev_action: s.prev_action,

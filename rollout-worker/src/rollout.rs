@@ -128,12 +128,11 @@ impl Default for RolloutConfig {
 /// What the policy observes of `env`: its sensors, with the goal the policy was trained
 /// on (the scan's carrot or the map's, at its `carrot_margin`).
 pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
-    let s = env.sensors();
-    let goal = env.policy_goal(cfg.goal.wants_scan_carrot(), cfg.carrot_margin);
+    let s = env.sensors_for(cfg.goal.wants_scan_carrot(), cfg.carrot_margin);
     ObsInput {
         pose: s.pose,
         velocity: s.velocity,
-        goal,
+        goal: s.goal,
         target: s.target,
         scan: ScanView { angle_min: s.scan.angle_min, angle_increment: s.scan.angle_increment, range_min: s.scan.range_min, range_max: s.scan.range_max, ranges: &s.scan.ranges },
         prev_action: s.prev_action,

@@ -125,12 +125,12 @@ impl Out {
         let ns = wall_ns();
         match self {
             Out::Native(p, scan_carrot, margin) => {
-                let sen = e.sensors();
+                let sen = e.sensors_for(*scan_carrot, *margin);
                 let f = SensorFrame {
                     stamp_ns: ns,
                     pose: sen.pose,
                     velocity: sen.velocity,
-                    goal: e.policy_goal(*scan_carrot, *margin),
+                    goal: sen.goal,
                     angle_min: sen.scan.angle_min,
                     angle_increment: sen.scan.angle_increment,
                     range_min: sen.scan.range_min,

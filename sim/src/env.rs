@@ -599,11 +599,15 @@ impl Env {
     }
 
     pub fn sensors(&self) -> Sensors<'_> {
-        let carrot = self.carrot(self.cfg.lookahead);
+        self.sensors_for(false, CARROT_MARGIN)
+    }
+
+    /// `sensors` with the goal a policy is given (`policy_goal`), computed once.
+    pub fn sensors_for(&self, scan_carrot: bool, margin: f32) -> Sensors<'_> {
         Sensors {
             pose: [self.robot.x, self.robot.y, self.robot.theta],
             velocity: [self.robot.v, self.robot.w],
-            goal: [carrot.x, carrot.y],
+            goal: self.policy_goal(scan_carrot, margin),
             target: [self.goal.x, self.goal.y],
             scan: &self.scan,
             prev_action: self.prev_action,
