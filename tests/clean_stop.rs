@@ -12,7 +12,13 @@ use std::process::Stdio;
 use std::time::Duration;
 use util::{navrl, write_config, Proc};
 
+/// The two trainings of `run` take turns: side by side on 2 cores an acknowledgement
+/// can come later than the worker's 4 s resend, and the resent batches are counted as
+/// duplicates, which a clean stop must not have.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run(variant: &str, extra: &str) {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let cfg = write_config(dir.path(), extra);
     let mut cmd = navrl();
