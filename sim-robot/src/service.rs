@@ -106,7 +106,7 @@ struct RosOut {
 
 enum Out {
     Ros(Box<RosOut>),
-    /// The publisher, and whether the goal is the scan's carrot.
+    /// The publisher, whether the goal is the scan's carrot, and its line's margin (m).
     Native(zenoh::pubsub::Publisher<'static>, bool, f32),
 }
 

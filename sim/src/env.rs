@@ -602,12 +602,20 @@ impl Env {
         self.sensors_for(false, CARROT_MARGIN)
     }
 
-    /// `sensors` with the goal a policy is given (`policy_goal`), computed once.
+    /// `sensors` with the goal a policy is given: the scan's carrot when it was trained
+    /// on it (`scan_carrot`), else the map's, each with its line `margin` beyond the
+    /// radius (m). The goal is computed once.
     pub fn sensors_for(&self, scan_carrot: bool, margin: f32) -> Sensors<'_> {
+        let goal = if scan_carrot {
+            self.scan_carrot(margin)
+        } else {
+            let c = self.carrot_with(self.cfg.lookahead, margin);
+            [c.x, c.y]
+        };
         Sensors {
             pose: [self.robot.x, self.robot.y, self.robot.theta],
             velocity: [self.robot.v, self.robot.w],
-            goal: self.policy_goal(scan_carrot, margin),
+            goal,
             target: [self.goal.x, self.goal.y],
             scan: &self.scan,
             prev_action: self.prev_action,
@@ -641,17 +649,6 @@ impl Env {
         let clear = self.scenario.robot.radius + margin;
         let c = self.tracker.visible_carrot(&self.guide, self.cfg.lookahead, |c| crate::plan::sight::scan_clear(beams, pose, c, clear));
         [c.x, c.y]
-    }
-
-    /// The goal a policy is given: the scan's carrot when it was trained on it
-    /// (`scan`), else the map's, each with its line `margin` beyond the radius (m).
-    pub fn policy_goal(&self, scan: bool, margin: f32) -> [f32; 2] {
-        if scan {
-            self.scan_carrot(margin)
-        } else {
-            let c = self.carrot_with(self.cfg.lookahead, margin);
-            [c.x, c.y]
-        }
     }
 
     pub fn robot(&self) -> &RobotState {
@@ -809,8 +806,8 @@ mod tests {
             }
             let p = Vec2::new(e.robot.x, e.robot.y);
             let (narrow, wide) = (e.carrot(e.cfg.lookahead), e.carrot_with(e.cfg.lookahead, wide_margin));
-            assert_eq!(e.policy_goal(false, CARROT_MARGIN), [narrow.x, narrow.y]);
-            assert_eq!(e.policy_goal(false, wide_margin), [wide.x, wide.y]);
+            assert_eq!(e.sensors().goal, [narrow.x, narrow.y]);
+            assert_eq!(e.sensors_for(false, wide_margin).goal, [wide.x, wide.y]);
             // The wide line keeps its margin unless no line does (the 0.3 m fallback),
             // and where the narrow carrot's line keeps it too, the two are one carrot.
             let grid = &sc.planner.grid;
