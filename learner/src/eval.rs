@@ -4,6 +4,7 @@
 use navrl_policy::obs::{raw_state, FrameStack, ObsInput, ScanView};
 use navrl_policy::Policy;
 use navrl_sim::controllers::Controller;
+use navrl_sim::env::GoalSpec;
 use navrl_sim::eval::evaluate;
 use navrl_sim::{Env, EnvConfig, EpisodeMetrics, Scenario};
 use std::sync::Arc;
@@ -32,9 +33,14 @@ impl Controller for PolicyController {
         self.stack.reset();
     }
 
-    fn act(&mut self, env: &Env) -> [f32; 2] {
+    fn goal_spec(&self) -> GoalSpec {
         let obs = &self.policy.arch.obs;
-        let s = env.sensors_for(obs.goal.wants_scan_carrot(), obs.carrot_margin);
+        GoalSpec { scan_carrot: obs.goal.wants_scan_carrot(), margin: obs.carrot_margin }
+    }
+
+    fn act(&mut self, env: &Env) -> [f32; 2] {
+        let g = self.goal_spec();
+        let s = env.sensors_for(g.scan_carrot, g.margin);
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,

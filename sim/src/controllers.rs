@@ -10,7 +10,7 @@
 //!   guide path and obstacles.
 //! - `RandomActions`: uniform random actions.
 
-use crate::env::Env;
+use crate::env::{Env, GoalSpec};
 use crate::geom::{wrap_angle, Vec2};
 use crate::robot::integrate_arc;
 use rand::{RngExt, SeedableRng};
@@ -22,6 +22,11 @@ pub trait Controller {
     /// Called at the start of every episode.
     fn reset(&mut self, _seed: u64) {}
     fn act(&mut self, env: &Env) -> [f32; 2];
+    /// The carrot this controller steers to, for recordings (the map's at 0.05 m by
+    /// default, as `Env::sensors` gives it).
+    fn goal_spec(&self) -> GoalSpec {
+        GoalSpec::default()
+    }
     /// For a filter over another controller (`shield::Shielded`): the actions it
     /// replaced, and all it was asked for, since it was built.
     fn replaced(&self) -> Option<[u64; 2]> {

@@ -184,6 +184,21 @@ pub struct StepResult {
     pub outcome: Option<Outcome>,
 }
 
+/// Which carrot a controller steers to, so that a recording draws that one: the
+/// scan's or the map's, with its line `margin` beyond the radius (m).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalSpec {
+    pub scan_carrot: bool,
+    pub margin: f32,
+}
+
+impl Default for GoalSpec {
+    /// The map's carrot at [`CARROT_MARGIN`], as DWA and `Env::sensors` take it.
+    fn default() -> Self {
+        GoalSpec { scan_carrot: false, margin: CARROT_MARGIN }
+    }
+}
+
 /// Per-step trajectories for rendering.
 #[derive(Clone, Debug, Default)]
 pub struct Recording {
@@ -218,6 +233,8 @@ pub struct Env {
     outcome: Option<Outcome>,
     hit: Option<Hit>,
     recording: Option<Recording>,
+    /// The carrot a recording draws (`record_goal_of`).
+    recorded_goal: GoalSpec,
     scratch: QueryScratch,
     /// The episode's seed and start pose, for the metrics.
     seed: u64,
@@ -276,6 +293,7 @@ impl Env {
             outcome: None,
             hit: None,
             recording: None,
+            recorded_goal: GoalSpec::default(),
             scratch: QueryScratch::default(),
             seed: 0,
             start: [0.0; 3],
@@ -575,10 +593,11 @@ impl Env {
         }
         self.scan_now();
         if self.recording.is_some() {
-            let carrot = self.carrot(self.cfg.lookahead);
+            let g = self.recorded_goal;
+            let c = self.sensors_for(g.scan_carrot, g.margin).goal;
             if let Some(rec) = &mut self.recording {
                 rec.scans.push(self.scan.clone());
-                rec.carrots.push(carrot);
+                rec.carrots.push(Vec2::new(c[0], c[1]));
             }
         }
         StepResult { reward, terms, outcome }
@@ -596,6 +615,12 @@ impl Env {
     fn scan_now(&mut self) {
         let sc = &self.scenario;
         self.lidar.scan(&sc.world, &self.bodies, Vec2::new(self.robot.x, self.robot.y), self.robot.theta, &mut self.rng, &mut self.scan);
+    }
+
+    /// The carrot that the recording's `carrots` take: the one the controller is given
+    /// (`Controller::goal_spec`, which `eval::run_episode` passes here).
+    pub fn record_goal_of(&mut self, goal: GoalSpec) {
+        self.recorded_goal = goal;
     }
 
     pub fn sensors(&self) -> Sensors<'_> {
@@ -820,6 +845,43 @@ mod tests {
             e.step(a);
         }
         assert!(differed > 0, "the circle should pull the wide carrot in somewhere");
+    }
+
+    /// DWA's actions, declaring a carrot of its own and noting the ones it was given.
+    struct Declares {
+        dwa: crate::controllers::Dwa,
+        goal: GoalSpec,
+        given: Vec<Vec2>,
+        narrow: Vec<Vec2>,
+    }
+
+    impl crate::controllers::Controller for Declares {
+        fn name(&self) -> String {
+            "declares".into()
+        }
+        fn goal_spec(&self) -> GoalSpec {
+            self.goal
+        }
+        fn act(&mut self, env: &Env) -> [f32; 2] {
+            let g = env.sensors_for(self.goal.scan_carrot, self.goal.margin).goal;
+            self.given.push(Vec2::new(g[0], g[1]));
+            self.narrow.push(env.carrot(env.cfg.lookahead));
+            crate::controllers::Controller::act(&mut self.dwa, env)
+        }
+    }
+
+    #[test]
+    fn a_recording_draws_the_carrot_its_controller_was_given() {
+        let sc = scenario();
+        for goal in [GoalSpec { scan_carrot: false, margin: 0.45 }, GoalSpec { scan_carrot: true, margin: 0.45 }] {
+            let mut e = Env::new(sc.clone(), EnvConfig { record: true, ..EnvConfig::default() });
+            let mut c = Declares { dwa: Default::default(), goal, given: vec![], narrow: vec![] };
+            crate::eval::run_episode(&mut e, &mut c, 0, 1);
+            let rec = e.recording().unwrap();
+            // After step i the controller is given carrot i+1; the last is never asked for.
+            assert_eq!(rec.carrots[..c.given.len() - 1], c.given[1..], "{goal:?}");
+            assert!(c.given.iter().zip(&c.narrow).any(|(g, n)| g != n), "{goal:?}: the declared carrot should differ from the 0.05 m map carrot somewhere");
+        }
     }
 
     #[test]

@@ -23,6 +23,7 @@ pub fn episode_seed_rep(scenario: usize, leg: usize, rep: usize) -> u64 {
 
 /// Runs one episode to its end.
 pub fn run_episode(env: &mut Env, ctrl: &mut dyn Controller, leg: usize, seed: u64) -> EpisodeMetrics {
+    env.record_goal_of(ctrl.goal_spec());
     env.reset(leg, seed);
     ctrl.reset(seed);
     while env.outcome().is_none() {

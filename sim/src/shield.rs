@@ -220,6 +220,9 @@ impl Controller for Shielded {
     fn reset(&mut self, seed: u64) {
         self.inner.reset(seed);
     }
+    fn goal_spec(&self) -> crate::env::GoalSpec {
+        self.inner.goal_spec()
+    }
     fn act(&mut self, env: &Env) -> [f32; 2] {
         let proposed = self.inner.act(env);
         let r = env.robot();
