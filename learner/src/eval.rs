@@ -35,7 +35,7 @@ impl Controller for PolicyController {
 
     fn goal_spec(&self) -> GoalSpec {
         let obs = &self.policy.arch.obs;
-        GoalSpec { scan_carrot: obs.goal.wants_scan_carrot(), margin: obs.carrot_margin }
+        GoalSpec { scan_carrot: obs.goal.wants_scan_carrot(), margin: obs.carrot_margin, lookahead: None }
     }
 
     fn act(&mut self, env: &Env) -> [f32; 2] {

@@ -22,8 +22,8 @@ pub trait Controller {
     /// Called at the start of every episode.
     fn reset(&mut self, _seed: u64) {}
     fn act(&mut self, env: &Env) -> [f32; 2];
-    /// The carrot this controller steers to, for recordings (the map's at 0.05 m by
-    /// default, as `Env::sensors` gives it).
+    /// The carrot this controller steers to, for recordings: by default the one
+    /// `Env::sensors` gives (the carrot follower's).
     fn goal_spec(&self) -> GoalSpec {
         GoalSpec::default()
     }
@@ -150,6 +150,10 @@ impl Controller for Dwa {
         "dwa".into()
     }
 
+    fn goal_spec(&self) -> GoalSpec {
+        GoalSpec { lookahead: Some(self.cfg.lookahead), ..GoalSpec::default() }
+    }
+
     fn act(&mut self, env: &Env) -> [f32; 2] {
         let rc = env.robot_limits();
         let dt = env.control_period();
@@ -165,7 +169,7 @@ impl Controller for Dwa {
                 self.points.push(p0 + Vec2::new(a.cos(), a.sin()) * d.max(0.0));
             }
         }
-        let goal = env.carrot(self.cfg.lookahead);
+        let goal = env.goal_of(self.goal_spec());
         let (v_lo, v_hi) = ((r.v - rc.a_max * dt).max(rc.v_min), (r.v + rc.a_max * dt).min(rc.v_max));
         let (w_lo, w_hi) = ((r.w - rc.alpha_max * dt).max(-rc.w_max), (r.w + rc.alpha_max * dt).min(rc.w_max));
         let steps = (self.cfg.horizon / dt).round().max(1.0) as usize;

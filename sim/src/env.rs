@@ -190,12 +190,15 @@ pub struct StepResult {
 pub struct GoalSpec {
     pub scan_carrot: bool,
     pub margin: f32,
+    /// The map carrot's lookahead (m) when it is not the env's `lookahead` (DWA's).
+    pub lookahead: Option<f32>,
 }
 
 impl Default for GoalSpec {
-    /// The map's carrot at [`CARROT_MARGIN`], as DWA and `Env::sensors` take it.
+    /// The map's carrot at the env's lookahead and [`CARROT_MARGIN`], as `Env::sensors`
+    /// gives it.
     fn default() -> Self {
-        GoalSpec { scan_carrot: false, margin: CARROT_MARGIN }
+        GoalSpec { scan_carrot: false, margin: CARROT_MARGIN, lookahead: None }
     }
 }
 
@@ -593,11 +596,10 @@ impl Env {
         }
         self.scan_now();
         if self.recording.is_some() {
-            let g = self.recorded_goal;
-            let c = self.sensors_for(g.scan_carrot, g.margin).goal;
+            let carrot = self.goal_of(self.recorded_goal);
             if let Some(rec) = &mut self.recording {
                 rec.scans.push(self.scan.clone());
-                rec.carrots.push(Vec2::new(c[0], c[1]));
+                rec.carrots.push(carrot);
             }
         }
         StepResult { reward, terms, outcome }
@@ -621,6 +623,17 @@ impl Env {
     /// (`Controller::goal_spec`, which `eval::run_episode` passes here).
     pub fn record_goal_of(&mut self, goal: GoalSpec) {
         self.recorded_goal = goal;
+    }
+
+    /// The carrot `goal` names, now (a scan carrot takes the env's lookahead).
+    pub fn goal_of(&self, goal: GoalSpec) -> Vec2 {
+        match goal {
+            GoalSpec { scan_carrot: false, margin, lookahead: Some(l) } => self.carrot_with(l, margin),
+            GoalSpec { scan_carrot, margin, .. } => {
+                let c = self.sensors_for(scan_carrot, margin).goal;
+                Vec2::new(c[0], c[1])
+            }
+        }
     }
 
     pub fn sensors(&self) -> Sensors<'_> {
@@ -863,8 +876,14 @@ mod tests {
             self.goal
         }
         fn act(&mut self, env: &Env) -> [f32; 2] {
-            let g = env.sensors_for(self.goal.scan_carrot, self.goal.margin).goal;
-            self.given.push(Vec2::new(g[0], g[1]));
+            let g = match self.goal.lookahead {
+                Some(l) => env.carrot_with(l, self.goal.margin),
+                None => {
+                    let g = env.sensors_for(self.goal.scan_carrot, self.goal.margin).goal;
+                    Vec2::new(g[0], g[1])
+                }
+            };
+            self.given.push(g);
             self.narrow.push(env.carrot(env.cfg.lookahead));
             crate::controllers::Controller::act(&mut self.dwa, env)
         }
@@ -873,7 +892,11 @@ mod tests {
     #[test]
     fn a_recording_draws_the_carrot_its_controller_was_given() {
         let sc = scenario();
-        for goal in [GoalSpec { scan_carrot: false, margin: 0.45 }, GoalSpec { scan_carrot: true, margin: 0.45 }] {
+        let dwa = crate::controllers::Dwa::default();
+        let dwa_goal = crate::controllers::Controller::goal_spec(&dwa);
+        assert_eq!(dwa_goal, GoalSpec { lookahead: Some(dwa.cfg.lookahead), ..GoalSpec::default() }, "DWA steers to the map carrot at its own lookahead");
+        let wide = |scan_carrot| GoalSpec { scan_carrot, margin: 0.45, lookahead: None };
+        for goal in [wide(false), wide(true), dwa_goal] {
             let mut e = Env::new(sc.clone(), EnvConfig { record: true, ..EnvConfig::default() });
             let mut c = Declares { dwa: Default::default(), goal, given: vec![], narrow: vec![] };
             crate::eval::run_episode(&mut e, &mut c, 0, 1);
