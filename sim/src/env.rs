@@ -627,12 +627,11 @@ impl Env {
 
     /// The carrot `goal` names, now (a scan carrot takes the env's lookahead).
     pub fn goal_of(&self, goal: GoalSpec) -> Vec2 {
-        match goal {
-            GoalSpec { scan_carrot: false, margin, lookahead: Some(l) } => self.carrot_with(l, margin),
-            GoalSpec { scan_carrot, margin, .. } => {
-                let c = self.sensors_for(scan_carrot, margin).goal;
-                Vec2::new(c[0], c[1])
-            }
+        if goal.scan_carrot {
+            let c = self.scan_carrot(goal.margin);
+            Vec2::new(c[0], c[1])
+        } else {
+            self.carrot_with(goal.lookahead.unwrap_or(self.cfg.lookahead), goal.margin)
         }
     }
 
@@ -644,16 +643,11 @@ impl Env {
     /// on it (`scan_carrot`), else the map's, each with its line `margin` beyond the
     /// radius (m). The goal is computed once.
     pub fn sensors_for(&self, scan_carrot: bool, margin: f32) -> Sensors<'_> {
-        let goal = if scan_carrot {
-            self.scan_carrot(margin)
-        } else {
-            let c = self.carrot_with(self.cfg.lookahead, margin);
-            [c.x, c.y]
-        };
+        let goal = self.goal_of(GoalSpec { scan_carrot, margin, lookahead: None });
         Sensors {
             pose: [self.robot.x, self.robot.y, self.robot.theta],
             velocity: [self.robot.v, self.robot.w],
-            goal,
+            goal: [goal.x, goal.y],
             target: [self.goal.x, self.goal.y],
             scan: &self.scan,
             prev_action: self.prev_action,
