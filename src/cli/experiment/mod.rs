@@ -23,7 +23,7 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct ExperimentArgs {
-    /// `paper` (Tables 5 and 6 and navrl's departures), `robot` (the sim-to-robot gap: training-rate and speed randomisation), `safety` (the reward's collision and clearance terms, a longer warm-up), `warmup` (the longer warm-up beside `full`, for more seeds), `capacity`, `noise`, `replay`, `delay`, `sectors`, `ratio`, `nstep`, `horizon`, `curriculum`, `critic`, `prioritized`, `prioritized-variants`, `collisions`, `frames`, `history`, `braking`, `braking-late`, `smoothing`, `foresight`, `units`, `units-smooth`, `reward-smooth`, `pillars` and `carrot-smooth` (departures beside `full`: docs/training.md), `default` (the default config beside DWA) or `tiny` (two rows, for tests).
+    /// `paper` (Tables 5 and 6 and navrl's departures), `robot` (the sim-to-robot gap: training-rate and speed randomisation), `safety` (the reward's collision and clearance terms, a longer warm-up), `warmup` (the longer warm-up beside `full`, for more seeds), `capacity`, `noise`, `replay`, `delay`, `sectors`, `ratio`, `nstep`, `horizon`, `curriculum`, `critic`, `prioritized`, `prioritized-variants`, `collisions`, `frames`, `history`, `braking`, `braking-late`, `smoothing`, `foresight`, `units`, `units-smooth`, `reward-smooth`, `pillars`, `carrot-smooth` and `carrot` (departures beside `full`: docs/training.md), `default` (the default config beside DWA) or `tiny` (two rows, for tests).
     #[arg(long, default_value = "paper")]
     pub preset: String,
     /// Seeds per learned row (1, 2, ... N).

@@ -80,7 +80,7 @@ pub fn ddpg() -> Row {
 }
 
 /// Every preset `rows` knows, for its error message and its test.
-const PRESETS: [&str; 30] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "pillars", "carrot-smooth", "default", "tiny"];
+const PRESETS: [&str; 31] = ["paper", "robot", "safety", "warmup", "capacity", "noise", "replay", "delay", "sectors", "ratio", "nstep", "horizon", "curriculum", "critic", "prioritized", "prioritized-variants", "collisions", "frames", "history", "braking", "braking-late", "smoothing", "foresight", "units", "units-smooth", "reward-smooth", "pillars", "carrot-smooth", "carrot", "default", "tiny"];
 
 pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
     Ok(match preset {
@@ -312,10 +312,12 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
         // which met the jitter target without them but lost the narrow passages.
         "carrot-smooth" => vec![
             full(),
-            departure("carrot-0.15", "the straight line to the policy's carrot keeps 0.15 m beyond the radius from what the carrot steps back for (arch.obs.carrot_margin = 0.15; 0.05 by default)", |c| c.arch.obs.carrot_margin = 0.15),
+            carrot_015(),
             departure("smooth-0.2", "four times the reward's action-change cost (env.reward.smooth = 0.2 times ||a_t - a_{t-1}||^2; 0.05 by default)", |c| c.env.reward.smooth = 0.2),
             dwa(),
         ],
+        // carrot-0.15 alone beside full, for more seeds than carrot-smooth's three.
+        "carrot" => vec![full(), carrot_015(), dwa()],
         // The default config beside DWA, on the same episodes: the baseline of a change.
         "default" => vec![full(), dwa()],
         // Two rows for the test of the harness itself.
@@ -328,6 +330,11 @@ pub fn rows(preset: &str) -> anyhow::Result<Vec<Row>> {
 /// docs/results-units-smooth).
 fn no_units() -> Row {
     departure("no-units", "training units at their drawn speed, as the paper's (rollout.randomise.unit_speed = [1, 1]; [1, 2] by default)", |c| c.rollout.randomise.unit_speed = Some([1.0, 1.0]))
+}
+
+/// A carrot line 0.15 m wide: in carrot-smooth, and again in carrot.
+fn carrot_015() -> Row {
+    departure("carrot-0.15", "the straight line to the policy's carrot keeps 0.15 m beyond the radius from what the carrot steps back for (arch.obs.carrot_margin = 0.15; 0.05 by default)", |c| c.arch.obs.carrot_margin = 0.15)
 }
 
 /// Four times eq. 13's smoothness weight: in smoothing, and again in units-smooth.
