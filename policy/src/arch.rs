@@ -69,22 +69,24 @@ pub struct Arch {
 }
 
 impl Arch {
-    /// Sizes a consumer accepts from a file or the wire, and finite mixing weights.
+    /// Sizes a consumer accepts from a file or the wire, and finite mixing weights; a
+    /// config is held to the same, so a run never trains weights its consumers refuse.
+    /// Errors name the config's key.
     pub fn check_bounds(&self) -> Result<(), String> {
         if self.adim != 2 {
-            return Err(format!("adim {} (navrl acts in 2 dimensions)", self.adim));
+            return Err(format!("`arch.adim` must be 2 (navrl acts in dv and domega), got {}", self.adim));
         }
         if self.latent == 0 || self.latent > 4096 || self.hidden == 0 || self.hidden > 16384 || self.obs.sectors > 4096 {
-            return Err(format!("sizes latent {} hidden {} sectors {} are outside 1..=4096, 1..=16384, 0..=4096", self.latent, self.hidden, self.obs.sectors));
+            return Err(format!("`arch.latent` {}, `arch.hidden` {} and `arch.obs.sectors` {} must be in 1..=4096, 1..=16384 and 0..=4096", self.latent, self.hidden, self.obs.sectors));
         }
         if !crate::obs::features::FRAMES.contains(&self.obs.frames) {
-            return Err(format!("obs.frames {} is outside {:?}", self.obs.frames, crate::obs::features::FRAMES));
+            return Err(format!("`arch.obs.frames` must be in {:?}, got {}", crate::obs::features::FRAMES, self.obs.frames));
         }
         if !crate::obs::features::CARROT_MARGINS.contains(&self.obs.carrot_margin) {
-            return Err(format!("obs.carrot_margin {} is outside {:?} m", self.obs.carrot_margin, crate::obs::features::CARROT_MARGINS));
+            return Err(format!("`arch.obs.carrot_margin` must be in {:?} m, got {}", crate::obs::features::CARROT_MARGINS, self.obs.carrot_margin));
         }
         if !(self.alpha.is_finite() && self.beta.is_finite() && self.beta >= 0.0) {
-            return Err(format!("alpha {} and beta {} must be finite, beta >= 0", self.alpha, self.beta));
+            return Err(format!("`arch.alpha` {} and `arch.beta` {} must be finite, beta >= 0", self.alpha, self.beta));
         }
         Ok(())
     }

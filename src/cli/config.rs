@@ -101,18 +101,7 @@ impl NavrlConfig {
         if !(self.run.minutes >= 0.0 && self.run.minutes.is_finite()) {
             return Err(format!("`run.minutes` must be >= 0, got {}", self.run.minutes));
         }
-        if self.arch.adim != 2 {
-            return Err(format!("`arch.adim` must be 2 (dv, domega), got {}", self.arch.adim));
-        }
-        if self.arch.latent == 0 || self.arch.hidden == 0 {
-            return Err("`arch.latent` and `arch.hidden` must be at least 1".into());
-        }
-        if !navrl_policy::obs::features::FRAMES.contains(&self.arch.obs.frames) {
-            return Err(format!("`arch.obs.frames` must be in {:?}, got {}", navrl_policy::obs::features::FRAMES, self.arch.obs.frames));
-        }
-        if !navrl_policy::obs::features::CARROT_MARGINS.contains(&self.arch.obs.carrot_margin) {
-            return Err(format!("`arch.obs.carrot_margin` must be in {:?} m, got {}", navrl_policy::obs::features::CARROT_MARGINS, self.arch.obs.carrot_margin));
-        }
+        self.arch.check_bounds()?;
         self.ddpg.validate()?;
         pos("ppo.lr", self.ppo.lr)?;
         if self.ppo.rollout == 0 || self.ppo.rollout > 65_536 {
@@ -298,6 +287,8 @@ mod tests {
             ("[ros]\ncmd_topic = \"a b\"\n", "ros.cmd_topic"),
             ("[rollout.curriculum]\nsteps = 0\n", "rollout.curriculum.steps"),
             ("[rollout.pool]\npillar_grids = 5\n", "rollout.pool.pillar_grids"),
+            ("[arch]\nhidden = 20000\n", "arch.hidden"),
+            ("[arch]\nbeta = -1\n", "arch.beta"),
             ("[arch.obs]\nframes = 0\n", "arch.obs.frames"),
             ("[arch.obs]\ncarrot_margin = nan\n", "arch.obs.carrot_margin"),
             ("[arch.obs]\ncarrot_margin = 0.9\n", "arch.obs.carrot_margin"),
