@@ -339,6 +339,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     bar.set_style(indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} runs, eta {eta}  {msg}").map_err(|e| anyhow::anyhow!("{e}"))?);
     let mut results = vec![];
     let t0 = Instant::now();
+    let commit = report::commit();
     for (row, seed) in jobs {
         let name = if row.apply.is_some() { run_name(row.name, seed) } else { row.name.to_string() };
         let dir = a.out.join("runs").join(&name);
@@ -383,7 +384,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    let path = report::write(&a.out, &rows, &results, &budget, &command, t0.elapsed().as_secs_f64())?;
+    let path = report::write(&a.out, &rows, &results, &budget, &command, &commit, t0.elapsed().as_secs_f64())?;
     println!("report: {}", path.display());
     Ok(())
 }

@@ -218,16 +218,23 @@ fn csvs(out: &Path, rows: &[&Row], results: &[RunResult]) -> anyhow::Result<()> 
     Ok(())
 }
 
-fn commit() -> String {
-    std::process::Command::new("git").args(["rev-parse", "--short=12", "HEAD"]).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string()).unwrap_or_else(|| "unknown".into())
+/// The checkout's commit, and whether its tracked files differ from it: taken when an
+/// invocation starts, since the tree may move on while its runs train.
+pub fn commit() -> String {
+    let git = |args: &[&str]| std::process::Command::new("git").args(args).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    match (git(&["rev-parse", "--short=12", "HEAD"]), git(&["status", "--porcelain", "--untracked-files=no"])) {
+        (Some(c), Some(changes)) if !changes.is_empty() => format!("`{c}` with uncommitted changes"),
+        (Some(c), _) => format!("`{c}`"),
+        (None, _) => "unknown".into(),
+    }
 }
 
-pub fn write(out: &Path, all_rows: &[Row], results: &[RunResult], budget: &Budget, command: &str, wall_s: f64) -> anyhow::Result<PathBuf> {
+pub fn write(out: &Path, all_rows: &[Row], results: &[RunResult], budget: &Budget, command: &str, commit: &str, wall_s: f64) -> anyhow::Result<PathBuf> {
     let rows: Vec<&Row> = all_rows.iter().filter(|r| results.iter().any(|x| x.row == r.name)).collect();
     csvs(out, &rows, results)?;
     let figs = figures(out, &rows, results)?;
     let mut md = String::new();
-    let _ = writeln!(md, "# navrl experiment\n\nCommand: `{command}` (this invocation: {:.1} min), on commit `{}`.\n\nBudget: {}.\n", wall_s / 60.0, commit(), budget.describe());
+    let _ = writeln!(md, "# navrl experiment\n\nCommand: `{command}` (this invocation: {:.1} min, started on commit {commit}).\n\nBudget: {}.\n", wall_s / 60.0, budget.describe());
     let _ = writeln!(md, "Every learned row is trained once per seed; figures are the mean ± sample standard deviation over seeds (n). The held-out test split is frozen (the same {} scenarios x 12 legs for every run and for DWA); the weights evaluated are those that did best on validation. p: Welch's two-sided t-test of the row against `full` on the per-seed figures. Path length, SPL and path cost are over successful episodes only, with the collision rate beside them. Decision latency is this CPU's time per `act` in the field test (features, stack, network; DWA's search); step latency adds one simulator step. The convergence episode is the first validation point after which validation success stays within 5 points of its plateau (the mean of the last three points), counted in episodes finished by the workers.\n", budget.test_scenarios);
     let _ = writeln!(md, "## Rows\n");
     for r in &rows {
