@@ -39,8 +39,7 @@ impl Controller for PolicyController {
     }
 
     fn act(&mut self, env: &Env) -> [f32; 2] {
-        let g = self.goal_spec();
-        let s = env.sensors_for(g.scan_carrot, g.margin);
+        let s = env.sensors_for(self.goal_spec());
         let inp = ObsInput {
             pose: s.pose,
             velocity: s.velocity,

@@ -128,7 +128,7 @@ impl Default for RolloutConfig {
 /// What the policy observes of `env`: its sensors, with the goal the policy was trained
 /// on (the scan's carrot or the map's, at its `carrot_margin`).
 pub fn obs_input<'a>(env: &'a Env, cfg: &ObsConfig) -> ObsInput<'a> {
-    let s = env.sensors_for(cfg.goal.wants_scan_carrot(), cfg.carrot_margin);
+    let s = env.sensors_for(navrl_sim::env::GoalSpec { scan_carrot: cfg.goal.wants_scan_carrot(), margin: cfg.carrot_margin, lookahead: None });
     ObsInput {
         pose: s.pose,
         velocity: s.velocity,

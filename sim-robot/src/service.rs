@@ -106,8 +106,8 @@ struct RosOut {
 
 enum Out {
     Ros(Box<RosOut>),
-    /// The publisher, whether the goal is the scan's carrot, and its line's margin (m).
-    Native(zenoh::pubsub::Publisher<'static>, bool, f32),
+    /// The publisher, and the carrot its sensor frames give as the goal.
+    Native(zenoh::pubsub::Publisher<'static>, navrl_sim::env::GoalSpec),
 }
 
 /// Everything published about one step.
@@ -124,8 +124,8 @@ impl Out {
         let r = e.robot();
         let ns = wall_ns();
         match self {
-            Out::Native(p, scan_carrot, margin) => {
-                let sen = e.sensors_for(*scan_carrot, *margin);
+            Out::Native(p, goal) => {
+                let sen = e.sensors_for(*goal);
                 let f = SensorFrame {
                     stamp_ns: ns,
                     pose: sen.pose,
@@ -227,7 +227,7 @@ pub async fn run(navrl: zenoh::Session, ros: Option<zenoh::Session>, opts: SimRo
                 .await
                 .map_err(z)?;
             keep.push(Box::new(sub));
-            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?, opts.scan_carrot, opts.carrot_margin)
+            Out::Native(navrl.declare_publisher(opts.keys.robot_sensors(&opts.id)).congestion_control(CongestionControl::Drop).express(true).await.map_err(z)?, navrl_sim::env::GoalSpec { scan_carrot: opts.scan_carrot, margin: opts.carrot_margin, lookahead: None })
         }
     };
     // The robot that drives this one publishes its stats under the run (its id is

@@ -636,14 +636,14 @@ impl Env {
     }
 
     pub fn sensors(&self) -> Sensors<'_> {
-        self.sensors_for(false, CARROT_MARGIN)
+        self.sensors_for(GoalSpec::default())
     }
 
-    /// `sensors` with the goal a policy is given: the scan's carrot when it was trained
-    /// on it (`scan_carrot`), else the map's, each with its line `margin` beyond the
-    /// radius (m). The goal is computed once.
-    pub fn sensors_for(&self, scan_carrot: bool, margin: f32) -> Sensors<'_> {
-        let goal = self.goal_of(GoalSpec { scan_carrot, margin, lookahead: None });
+    /// `sensors` with the goal a controller is given (`goal_of`): a policy's is the
+    /// scan's carrot when it was trained on it, else the map's, each with its line
+    /// `margin` beyond the radius (m). The goal is computed once.
+    pub fn sensors_for(&self, goal: GoalSpec) -> Sensors<'_> {
+        let goal = self.goal_of(goal);
         Sensors {
             pose: [self.robot.x, self.robot.y, self.robot.theta],
             velocity: [self.robot.v, self.robot.w],
@@ -839,7 +839,7 @@ mod tests {
             let p = Vec2::new(e.robot.x, e.robot.y);
             let (narrow, wide) = (e.carrot(e.cfg.lookahead), e.carrot_with(e.cfg.lookahead, wide_margin));
             assert_eq!(e.sensors().goal, [narrow.x, narrow.y]);
-            assert_eq!(e.sensors_for(false, wide_margin).goal, [wide.x, wide.y]);
+            assert_eq!(e.sensors_for(GoalSpec { margin: wide_margin, ..GoalSpec::default() }).goal, [wide.x, wide.y]);
             // The wide line keeps its margin unless no line does (the 0.3 m fallback),
             // and where the narrow carrot's line keeps it too, the two are one carrot.
             let grid = &sc.planner.grid;
@@ -873,7 +873,7 @@ mod tests {
             let g = match self.goal.lookahead {
                 Some(l) => env.carrot_with(l, self.goal.margin),
                 None => {
-                    let g = env.sensors_for(self.goal.scan_carrot, self.goal.margin).goal;
+                    let g = env.sensors_for(self.goal).goal;
                     Vec2::new(g[0], g[1])
                 }
             };
